@@ -1,0 +1,182 @@
+"""Inverse and forward kinematics of a CDPR: cable lengths, directions and the structure matrix.
+
+Two cable models (``model``):
+
+``"point"``
+    Straight cables between point anchors a_i and b_i (Eq. 1).
+``"pulley"``
+    The cable runs into a pulley of radius r_p along the pulley's swivel axis e_w through a_i,
+    wraps around it by the angle phi_i and leaves tangentially towards b_i (the pulley model of
+    the paper's reference [39], Section 3.1). The pulley turns about e_w so that its plane
+    contains b_i. In that plane, with e_u the unit direction from the axis towards b_i and the
+    pulley centre at c_i = a_i + r_p e_u, w = (r + R b_i) - c_i has components
+    (w_u, w_w) and length rho; then
+
+        phi_i = atan2(w_u, w_w) + asin(r_p / rho),   l_i = r_p phi_i + sqrt(rho^2 - r_p^2).
+
+    As r_p -> 0 this is the point model.
+
+Sign convention: u_i points from the platform towards the (tangent point of the) anchor, so a
+positive cable force f_i pulls the platform along u_i and the wrench of the cables is A^T f
+(Eqs. 2, 3). Cable lengths change as dl/dt = -A [v; omega] (v the platform velocity, omega its
+angular velocity, both in K0): A^T is the negative transpose of the length Jacobian. With the
+pulley model this still holds exactly, since the wrapped arc and the pulley's swivel change the
+length only at second order (the tangent point moves along the cable).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from .pose import angular_velocity_matrix, rotation_matrix, split_pose
+from .robot import Robot
+
+__all__ = [
+    "Kinematics",
+    "inverse_kinematics",
+    "structure_matrix",
+    "length_jacobian",
+    "forward_kinematics",
+    "KINEMATIC_MODELS",
+]
+
+KINEMATIC_MODELS = ("point", "pulley")
+
+
+@dataclass
+class Kinematics:
+    """Result of the inverse kinematics at one pose.
+
+    l : (m,) cable lengths, m (for the pulley model including the wrapped arc).
+    u : (m, 3) unit cable directions from the platform towards the anchor (Eq. 1).
+    Rb : (m, 3) distal anchors in K0 relative to r, R b_i, m.
+    AT : (6, m) structure matrix A^T (Eq. 2).
+    exit_point : (m, 3) where each cable leaves its anchor: a_i, or the pulley tangent point.
+    wrap : (m,) wrap angle phi_i on the pulley, rad (zeros for the point model).
+    """
+
+    l: np.ndarray
+    u: np.ndarray
+    Rb: np.ndarray
+    AT: np.ndarray
+    exit_point: np.ndarray
+    wrap: np.ndarray
+
+
+def structure_matrix(u: np.ndarray, Rb: np.ndarray) -> np.ndarray:
+    """A^T in R^{6 x m} from directions u_i and rotated anchors R b_i (Eq. 2): [u_i; R b_i x u_i]."""
+    AT = np.empty((6, u.shape[0]))
+    AT[:3] = u.T
+    # the cross product written out: np.cross costs more than the rest of this function
+    AT[3] = Rb[:, 1] * u[:, 2] - Rb[:, 2] * u[:, 1]
+    AT[4] = Rb[:, 2] * u[:, 0] - Rb[:, 0] * u[:, 2]
+    AT[5] = Rb[:, 0] * u[:, 1] - Rb[:, 1] * u[:, 0]
+    return AT
+
+
+def _check_model(model: str) -> None:
+    if model not in KINEMATIC_MODELS:
+        raise ValueError(f"kinematics model must be one of {KINEMATIC_MODELS}, got {model!r}")
+
+
+def inverse_kinematics(
+    robot: Robot,
+    x: np.ndarray | None = None,
+    model: str = "pulley",
+    *,
+    r: np.ndarray | None = None,
+    R: np.ndarray | None = None,
+) -> Kinematics:
+    """Cable lengths, directions and structure matrix at pose x = [r; phi] (or r and R given).
+
+    Eqs. 1 and 2 for ``model="point"``; the pulley model of the module docstring otherwise.
+    """
+    _check_model(model)
+    if x is not None:
+        r, R = split_pose(x)
+    elif r is None or R is None:
+        raise ValueError("give either the pose x or both r and R")
+    Rb = robot.b @ R.T
+    B = Rb + r
+    if model == "point" or not np.any(robot.pulley_radius):
+        d = robot.a - B
+        l = np.sqrt(np.einsum("ij,ij->i", d, d))
+        u = d / l[:, None]
+        return Kinematics(l, u, Rb, structure_matrix(u, Rb), robot.a.copy(), np.zeros(robot.m))
+
+    r_p = robot.pulley_radius
+    e_w = robot.swivel_axis
+    v = B - robot.a
+    v_w = np.einsum("ij,ij->i", v, e_w)
+    v_perp = v - v_w[:, None] * e_w
+    n_perp = np.sqrt(np.einsum("ij,ij->i", v_perp, v_perp))
+    if np.any(n_perp < 1e-9):
+        i = int(np.argmin(n_perp)) + 1
+        raise ValueError(f"pulley model undefined: distal anchor {i} lies on its swivel axis")
+    e_u = v_perp / n_perp[:, None]
+    w_u = n_perp - r_p
+    rho = np.hypot(w_u, v_w)
+    if np.any(rho <= r_p):
+        i = int(np.argmin(rho - r_p)) + 1
+        raise ValueError(f"pulley model undefined: distal anchor {i} lies inside its pulley")
+    phi = np.arctan2(w_u, v_w) + np.arcsin(r_p / rho)
+    l_free = np.sqrt(rho * rho - r_p * r_p)
+    s, c = np.sin(phi), np.cos(phi)
+    u = -(s[:, None] * e_u + c[:, None] * e_w)
+    exit_point = robot.a + (r_p * (1.0 - c))[:, None] * e_u + (r_p * s)[:, None] * e_w
+    return Kinematics(r_p * phi + l_free, u, Rb, structure_matrix(u, Rb), exit_point, phi)
+
+
+def length_jacobian(kin: Kinematics, x: np.ndarray) -> np.ndarray:
+    """dl/dx in R^{m x 6} for the pose vector x = [r; phi]: -A diag(I, E(phi))."""
+    A = kin.AT.T
+    J = np.empty_like(A)
+    J[:, :3] = -A[:, :3]
+    J[:, 3:] = -A[:, 3:] @ angular_velocity_matrix(np.asarray(x)[3:])
+    return J
+
+
+def forward_kinematics(
+    robot: Robot,
+    l: np.ndarray,
+    x0: np.ndarray | None = None,
+    model: str = "pulley",
+    *,
+    tol: float = 1e-14,
+    max_nfev: int = 100,
+) -> np.ndarray:
+    """Pose x whose inverse kinematics gives the cable lengths l (least squares, Levenberg-Marquardt).
+
+    Starts from ``x0`` (default: the origin). With m > 6 cables the problem is overdetermined;
+    for consistent lengths the residual vanishes and the solution is exact near x0.
+    """
+    _check_model(model)
+    l = np.asarray(l, dtype=float)
+    if l.shape != (robot.m,):
+        raise ValueError(f"cable lengths must have shape ({robot.m},), got {l.shape}")
+    x0 = np.zeros(6) if x0 is None else np.asarray(x0, dtype=float)
+
+    def residual(x: np.ndarray) -> np.ndarray:
+        return inverse_kinematics(robot, x, model).l - l
+
+    def jac(x: np.ndarray) -> np.ndarray:
+        return length_jacobian(inverse_kinematics(robot, x, model), x)
+
+    sol = least_squares(
+        residual, x0, jac=jac, method="lm", xtol=tol, ftol=tol, gtol=tol, max_nfev=max_nfev
+    )
+    return sol.x
+
+
+def pose_from_rR(r: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """x = [r; phi] from position and rotation matrix (Cardan XYZ)."""
+    from .pose import cardan_angles
+
+    return np.concatenate([np.asarray(r, float), cardan_angles(R)])
+
+
+# re-exported for callers that build poses by hand
+__all__ += ["pose_from_rR", "rotation_matrix"]

@@ -1,0 +1,1 @@
+"""sims: command line, builds, benchmarks, figures and (later) the co-simulation master."""

@@ -1,0 +1,185 @@
+"""The ``cdpr-fcn`` command line.
+
+Every subcommand has ``--help``; those that report results take ``--json`` and then print exactly
+one JSON object on stdout (diagnostics go to stderr).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["main"]
+
+
+def _robot(path: str | None):
+    from cdpr import Robot, ipanema_mini
+
+    return Robot.from_file(path) if path else ipanema_mini()
+
+
+def _emit(result: dict[str, Any], as_json: bool, text: Callable[[dict[str, Any]], str]) -> None:
+    if as_json:
+        json.dump(result, sys.stdout, default=_json_default)
+        sys.stdout.write("\n")
+    else:
+        print(text(result))
+
+
+def _json_default(obj: Any) -> Any:
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(f"not JSON serializable: {type(obj).__name__}")
+
+
+# --- workspace ----------------------------------------------------------------------------------
+
+
+def _cmd_workspace(args: argparse.Namespace) -> int:
+    from cdpr.workspace import workspace_report
+
+    robot = _robot(args.robot)
+    result = workspace_report(robot, kinematics=args.kinematics, method=args.method, mass=args.mass)
+    if args.plot:
+        from sims.figures import plot_workspace
+
+        plot_workspace(robot, result, args.plot, kinematics=args.kinematics, method=args.method,
+                       mass=args.mass)
+        result["plot"] = str(args.plot)
+
+    def text(res: dict[str, Any]) -> str:
+        lines = [
+            f"wrench-feasible workspace of {robot.name} ({args.kinematics} kinematics, "
+            f"{args.method}, platform mass {res['mass']:.3f} kg)",
+            "distance from r0 to the workspace border along the line through:",
+        ]
+        paper = {"r1": 155, "r2": 182, "r3": 127}
+        for key in ("r1", "r2", "r3"):
+            d = res[key]
+            shown = ">= line end" if d is None else f"{d:7.1f} mm"
+            lines.append(f"  {key}: {shown}   (paper: {paper[key]} mm)")
+        if "plot" in res:
+            lines.append(f"plot written to {res['plot']}")
+        return "\n".join(lines)
+
+    _emit(result, args.json, text)
+    return 0
+
+
+# --- figure -------------------------------------------------------------------------------------
+
+
+def _cmd_figure(args: argparse.Namespace) -> int:
+    from sims.figures import plot_vector_field
+
+    if args.name == "vector-field":
+        plot_vector_field(args.out)
+    result = {"figure": args.name, "out": str(args.out)}
+    _emit(result, args.json, lambda r: f"{r['figure']} written to {r['out']}")
+    return 0
+
+
+# --- bench --------------------------------------------------------------------------------------
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from sims.bench import run_bench
+
+    result = run_bench(cycles=args.cycles, only=args.only)
+
+    def text(res: dict[str, Any]) -> str:
+        return "\n".join(f"{k:>22}: {v}" for k, v in res.items() if k != "machine") + (
+            f"\n{'machine':>22}: {res['machine']}"
+        )
+
+    _emit(result, args.json, text)
+    return 0
+
+
+# --- build --------------------------------------------------------------------------------------
+
+
+def _cmd_build(args: argparse.Namespace) -> int:
+    from sims.build import build_all
+
+    paths = build_all(Path(args.out))
+    result = {"fmus": [str(p) for p in paths]}
+    _emit(result, args.json, lambda r: "\n".join(f"built {p}" for p in r["fmus"]))
+    return 0
+
+
+def _parser() -> argparse.ArgumentParser:
+    from cdpr.kinematics import KINEMATIC_MODELS
+
+    p = argparse.ArgumentParser(
+        prog="cdpr-fcn",
+        description="FMI co-simulation components for cable-driven parallel robots (FCN method).",
+    )
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    w = sub.add_parser(
+        "workspace",
+        help="distance from r0 to the wrench-feasible workspace border along Eq. 21's lines",
+        description="For the lines from r0 through r1, r2, r3 (Eq. 21), the distance in mm at "
+        "which the wrench-feasible workspace (Eqs. 3, 4) ends, with the platform's weight as the "
+        "external wrench.",
+    )
+    w.add_argument("--robot", metavar="FILE", help="robot TOML file (default: the IPAnema Mini)")
+    w.add_argument("--kinematics", choices=KINEMATIC_MODELS, default="pulley")
+    w.add_argument(
+        "--method", choices=("lp", "closed-form", "improved-closed-form"), default="lp",
+        help="feasibility test: exact linear program (HiGHS) or a closed-form force distribution",
+    )
+    w.add_argument("--mass", type=float, default=None, metavar="KG",
+                   help="platform mass for the gravity wrench (default: the robot file's)")
+    w.add_argument("--plot", metavar="FILE.png", help="render the workspace and the lines in 3D")
+    w.add_argument("--json", action="store_true", help="print one JSON object")
+    w.set_defaults(func=_cmd_workspace)
+
+    f = sub.add_parser("figure", help="render a figure of the paper",
+                       description="Render one of the paper's illustrative figures.")
+    f.add_argument("name", choices=("vector-field",),
+                   help="vector-field: Delta f of Eq. 13 for m = 2 (Figure 4)")
+    f.add_argument("--out", required=True, metavar="FILE.png")
+    f.add_argument("--json", action="store_true", help="print one JSON object")
+    f.set_defaults(func=_cmd_figure)
+
+    b = sub.add_parser("bench", help="measure per-cycle compute times (median over many runs)",
+                       description="Benchmarks: median wall time over many repetitions. The "
+                       "machine is noted; compare ratios within one run.")
+    b.add_argument("--cycles", type=int, default=10_000, help="repetitions per benchmark")
+    b.add_argument("--only", action="append", metavar="NAME",
+                   help="run only this benchmark (repeatable)")
+    b.add_argument("--json", action="store_true", help="print one JSON object")
+    b.set_defaults(func=_cmd_bench)
+
+    bl = sub.add_parser("build", help="build the project's FMUs",
+                        description="Build every FMU of the project (FMI 2.0 co-simulation).")
+    bl.add_argument("--out", default="build/fmus", metavar="DIR")
+    bl.add_argument("--json", action="store_true", help="print one JSON object")
+    bl.set_defaults(func=_cmd_build)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``cdpr-fcn``."""
+    args = _parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"cdpr-fcn {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
