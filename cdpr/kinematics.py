@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import least_squares
 
-from .pose import angular_velocity_matrix, rotation_matrix, split_pose
+from .pose import angular_velocity_matrix, rotation_matrix
 from .robot import Robot
 
 __all__ = [
@@ -40,6 +40,7 @@ __all__ = [
     "structure_matrix",
     "length_jacobian",
     "forward_kinematics",
+    "exit_points",
     "KINEMATIC_MODELS",
 ]
 
@@ -54,7 +55,6 @@ class Kinematics:
     u : (m, 3) unit cable directions from the platform towards the anchor (Eq. 1).
     Rb : (m, 3) distal anchors in K0 relative to r, R b_i, m.
     AT : (6, m) structure matrix A^T (Eq. 2).
-    exit_point : (m, 3) where each cable leaves its anchor: a_i, or the pulley tangent point.
     wrap : (m,) wrap angle phi_i on the pulley, rad (zeros for the point model).
     """
 
@@ -62,12 +62,25 @@ class Kinematics:
     u: np.ndarray
     Rb: np.ndarray
     AT: np.ndarray
-    exit_point: np.ndarray
     wrap: np.ndarray
 
 
+def exit_points(robot: Robot, kin: Kinematics) -> np.ndarray:
+    """(m, 3) points where the cables leave their anchors: a_i, or the pulley tangent points.
+
+    With the wrap angle phi_i and e_u from u_i = -(sin phi_i e_u + cos phi_i e_w):
+    t_i = a_i + r_p (1 - cos phi_i) e_u + r_p sin phi_i e_w.
+    """
+    s, c = np.sin(kin.wrap), np.cos(kin.wrap)
+    e_w = robot.swivel_axis
+    with np.errstate(invalid="ignore", divide="ignore"):
+        e_u = np.where(s[:, None] > 1e-12, -(kin.u + c[:, None] * e_w) / s[:, None], 0.0)
+    r_p = robot.pulley_radius
+    return robot.a + (r_p * (1.0 - c))[:, None] * e_u + (r_p * s)[:, None] * e_w
+
+
 def structure_matrix(u: np.ndarray, Rb: np.ndarray) -> np.ndarray:
-    """A^T in R^{6 x m} from directions u_i and rotated anchors R b_i (Eq. 2): [u_i; R b_i x u_i]."""
+    """A^T in R^{6 x m} from directions u_i and rotated anchors R b_i (Eq. 2): [u; Rb x u]."""
     AT = np.empty((6, u.shape[0]))
     AT[:3] = u.T
     # the cross product written out: np.cross costs more than the rest of this function
@@ -96,38 +109,46 @@ def inverse_kinematics(
     """
     _check_model(model)
     if x is not None:
-        r, R = split_pose(x)
+        x = np.asarray(x, dtype=float)
+        if x.shape != (6,):
+            raise ValueError(f"pose x must have shape (6,), got {x.shape}")
+        r, R = x[:3], rotation_matrix(x[3:])
     elif r is None or R is None:
         raise ValueError("give either the pose x or both r and R")
     Rb = robot.b @ R.T
     B = Rb + r
-    if model == "point" or not np.any(robot.pulley_radius):
-        d = robot.a - B
-        l = np.sqrt(np.einsum("ij,ij->i", d, d))
-        u = d / l[:, None]
-        return Kinematics(l, u, Rb, structure_matrix(u, Rb), robot.a.copy(), np.zeros(robot.m))
-
     r_p = robot.pulley_radius
+    if model == "point" or not robot.has_pulleys:
+        d = robot.a - B
+        l = np.sqrt((d * d).sum(axis=1))
+        u = d / l[:, None]
+        return Kinematics(l, u, Rb, structure_matrix(u, Rb), np.zeros(robot.m))
+
+    # hot path of every controller cycle: few, whole-array numpy calls
     e_w = robot.swivel_axis
     v = B - robot.a
-    v_w = np.einsum("ij,ij->i", v, e_w)
+    v_w = (v * e_w).sum(axis=1)
     v_perp = v - v_w[:, None] * e_w
-    n_perp = np.sqrt(np.einsum("ij,ij->i", v_perp, v_perp))
-    if np.any(n_perp < 1e-9):
+    n_perp = np.sqrt((v_perp * v_perp).sum(axis=1))
+    if n_perp.min() < 1e-9:
         i = int(np.argmin(n_perp)) + 1
         raise ValueError(f"pulley model undefined: distal anchor {i} lies on its swivel axis")
-    e_u = v_perp / n_perp[:, None]
     w_u = n_perp - r_p
-    rho = np.hypot(w_u, v_w)
-    if np.any(rho <= r_p):
-        i = int(np.argmin(rho - r_p)) + 1
+    rho2 = w_u * w_u + v_w * v_w
+    l_free2 = rho2 - r_p * r_p
+    if l_free2.min() <= 0.0:
+        i = int(np.argmin(l_free2)) + 1
         raise ValueError(f"pulley model undefined: distal anchor {i} lies inside its pulley")
-    phi = np.arctan2(w_u, v_w) + np.arcsin(r_p / rho)
-    l_free = np.sqrt(rho * rho - r_p * r_p)
-    s, c = np.sin(phi), np.cos(phi)
-    u = -(s[:, None] * e_u + c[:, None] * e_w)
-    exit_point = robot.a + (r_p * (1.0 - c))[:, None] * e_u + (r_p * s)[:, None] * e_w
-    return Kinematics(r_p * phi + l_free, u, Rb, structure_matrix(u, Rb), exit_point, phi)
+    l_free = np.sqrt(l_free2)
+    # sin and cos of phi = atan2(w_u, v_w) + asin(r_p / rho) by the addition theorem; then phi
+    # itself in [0, 2 pi) from them (one arctan2 instead of arctan2 + arcsin)
+    inv_rho2 = 1.0 / rho2
+    s = (w_u * l_free + v_w * r_p) * inv_rho2
+    c = (v_w * l_free - w_u * r_p) * inv_rho2
+    phi = np.arctan2(s, c) % (2.0 * np.pi)
+    # u = -(sin phi e_u + cos phi e_w), with e_u = v_perp / |v_perp|
+    u = -((s / n_perp)[:, None] * v_perp + c[:, None] * e_w)
+    return Kinematics(r_p * phi + l_free, u, Rb, structure_matrix(u, Rb), phi)
 
 
 def length_jacobian(kin: Kinematics, x: np.ndarray) -> np.ndarray:
@@ -148,7 +169,7 @@ def forward_kinematics(
     tol: float = 1e-14,
     max_nfev: int = 100,
 ) -> np.ndarray:
-    """Pose x whose inverse kinematics gives the cable lengths l (least squares, Levenberg-Marquardt).
+    """Pose x whose inverse kinematics gives the cable lengths l (Levenberg-Marquardt).
 
     Starts from ``x0`` (default: the origin). With m > 6 cables the problem is overdetermined;
     for consistent lengths the residual vanishes and the solution is exact near x0.

@@ -7,7 +7,8 @@ shipped example. All values are SI (m, kg, s, N, rad).
 from __future__ import annotations
 
 import tomllib
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
+from functools import cached_property
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -29,7 +30,7 @@ class RobotFileError(ValueError):
     """A robot description is incomplete or physically invalid. The message names the field."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Robot:
     """Geometry and physical parameters of a CDPR.
 
@@ -83,6 +84,22 @@ class Robot:
         """Number of cables."""
         return self.a.shape[0]
 
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Robot):
+            return NotImplemented
+        return all(
+            np.array_equal(getattr(self, f.name), getattr(other, f.name))
+            for f in fields(self)
+            if f.compare
+        )
+
+    __hash__ = object.__hash__
+
+    @cached_property
+    def has_pulleys(self) -> bool:
+        """Whether any anchor has a pulley (r_p > 0); else the pulley model is the point model."""
+        return bool(np.any(self.pulley_radius > 0.0))
+
     @property
     def n(self) -> int:
         """Degrees of freedom of the platform (6)."""
@@ -123,7 +140,9 @@ class Robot:
             try:
                 out = np.array(value, dtype=float)
             except (TypeError, ValueError):
-                raise RobotFileError(f"{where}field '{path}' must be numeric, got {value!r}") from None
+                raise RobotFileError(
+                    f"{where}field '{path}' must be numeric, got {value!r}"
+                ) from None
             if out.shape != shape:
                 raise RobotFileError(
                     f"{where}field '{path}' must have shape {shape}, got {out.shape}"
@@ -198,8 +217,16 @@ class Robot:
 
         name = data.get("name", Path(source).stem)
         extras = {k: data[k] for k in EXTRA_TABLES if k in data}
-        unknown = set(data) - {"name", "cycle_time", "gravity", "platform", "cables", "winch",
-                               "cable", *EXTRA_TABLES}
+        unknown = set(data) - {
+            "name",
+            "cycle_time",
+            "gravity",
+            "platform",
+            "cables",
+            "winch",
+            "cable",
+            *EXTRA_TABLES,
+        }
         if unknown:
             raise RobotFileError(f"{where}unknown field(s): {', '.join(sorted(unknown))}")
 

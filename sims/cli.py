@@ -53,8 +53,9 @@ def _cmd_workspace(args: argparse.Namespace) -> int:
     if args.plot:
         from sims.figures import plot_workspace
 
-        plot_workspace(robot, result, args.plot, kinematics=args.kinematics, method=args.method,
-                       mass=args.mass)
+        plot_workspace(
+            robot, result, args.plot, kinematics=args.kinematics, method=args.method, mass=args.mass
+        )
         result["plot"] = str(args.plot)
 
     def text(res: dict[str, Any]) -> str:
@@ -137,34 +138,54 @@ def _parser() -> argparse.ArgumentParser:
     w.add_argument("--robot", metavar="FILE", help="robot TOML file (default: the IPAnema Mini)")
     w.add_argument("--kinematics", choices=KINEMATIC_MODELS, default="pulley")
     w.add_argument(
-        "--method", choices=("lp", "closed-form", "improved-closed-form"), default="lp",
+        "--method",
+        choices=("lp", "closed-form", "improved-closed-form"),
+        default="lp",
         help="feasibility test: exact linear program (HiGHS) or a closed-form force distribution",
     )
-    w.add_argument("--mass", type=float, default=None, metavar="KG",
-                   help="platform mass for the gravity wrench (default: the robot file's)")
+    w.add_argument(
+        "--mass",
+        type=float,
+        default=None,
+        metavar="KG",
+        help="platform mass for the gravity wrench (default: the robot file's)",
+    )
     w.add_argument("--plot", metavar="FILE.png", help="render the workspace and the lines in 3D")
     w.add_argument("--json", action="store_true", help="print one JSON object")
     w.set_defaults(func=_cmd_workspace)
 
-    f = sub.add_parser("figure", help="render a figure of the paper",
-                       description="Render one of the paper's illustrative figures.")
-    f.add_argument("name", choices=("vector-field",),
-                   help="vector-field: Delta f of Eq. 13 for m = 2 (Figure 4)")
+    f = sub.add_parser(
+        "figure",
+        help="render a figure of the paper",
+        description="Render one of the paper's illustrative figures.",
+    )
+    f.add_argument(
+        "name",
+        choices=("vector-field",),
+        help="vector-field: Delta f of Eq. 13 for m = 2 (Figure 4)",
+    )
     f.add_argument("--out", required=True, metavar="FILE.png")
     f.add_argument("--json", action="store_true", help="print one JSON object")
     f.set_defaults(func=_cmd_figure)
 
-    b = sub.add_parser("bench", help="measure per-cycle compute times (median over many runs)",
-                       description="Benchmarks: median wall time over many repetitions. The "
-                       "machine is noted; compare ratios within one run.")
+    b = sub.add_parser(
+        "bench",
+        help="measure per-cycle compute times (median over many runs)",
+        description="Benchmarks: median wall time over many repetitions. The "
+        "machine is noted; compare ratios within one run.",
+    )
     b.add_argument("--cycles", type=int, default=10_000, help="repetitions per benchmark")
-    b.add_argument("--only", action="append", metavar="NAME",
-                   help="run only this benchmark (repeatable)")
+    b.add_argument(
+        "--only", action="append", metavar="NAME", help="run only this benchmark (repeatable)"
+    )
     b.add_argument("--json", action="store_true", help="print one JSON object")
     b.set_defaults(func=_cmd_bench)
 
-    bl = sub.add_parser("build", help="build the project's FMUs",
-                        description="Build every FMU of the project (FMI 2.0 co-simulation).")
+    bl = sub.add_parser(
+        "build",
+        help="build the project's FMUs",
+        description="Build every FMU of the project (FMI 2.0 co-simulation).",
+    )
     bl.add_argument("--out", default="build/fmus", metavar="DIR")
     bl.add_argument("--json", action="store_true", help="print one JSON object")
     bl.set_defaults(func=_cmd_build)
