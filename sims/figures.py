@@ -11,7 +11,7 @@ import numpy as np
 
 from cdpr import POSITIONS, Robot
 
-__all__ = ["plot_workspace"]
+__all__ = ["plot_workspace", "plot_vector_field"]
 
 
 def _pyplot() -> Any:
@@ -49,7 +49,7 @@ def plot_workspace(
     """
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-    from cdpr.kinematics import inverse_kinematics
+    from cdpr.kinematics import exit_points, inverse_kinematics
     from cdpr.workspace import workspace_volume
 
     plt = _pyplot()
@@ -58,14 +58,14 @@ def plot_workspace(
     r0 = np.asarray(POSITIONS["r0"], dtype=float)
     kin = inverse_kinematics(robot, model=kinematics, r=r0, R=np.eye(3))
     b0 = r0 + kin.Rb
+    t0 = exit_points(robot, kin)
 
     fig = plt.figure(figsize=(12, 5.5))
     for k, (elev, azim) in enumerate(((20.0, -60.0), (60.0, 30.0))):
         ax = fig.add_subplot(1, 2, k + 1, projection="3d")
         ax.scatter(*robot.a.T, color="k", s=12, label="proximal anchors $a_i$")
-        # cables drawn from a_i: the pulley offset (r_p ~ 10 mm) is below the figure's scale
         for i in range(robot.m):
-            ax.plot(*np.vstack([robot.a[i], b0[i]]).T, color="0.6", lw=0.7)
+            ax.plot(*np.vstack([t0[i], b0[i]]).T, color="0.6", lw=0.7)
         ax.scatter(*b0.T, color="0.3", s=6)
         if vol.hull is not None:
             faces = vol.points[vol.hull.simplices]
@@ -113,5 +113,61 @@ def plot_workspace(
     )
     fig.tight_layout()
     fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+# --- Figure 4: the force correction vector field ------------------------------------------------
+
+
+def plot_vector_field(
+    path: str | Path,
+    f_min: float = 10.0,
+    f_max: float = 25.0,
+    p_scale: float = 2.0,
+    f_range: tuple[float, float] = (0.0, 35.0),
+    grid: int = 25,
+) -> Path:
+    """Figure 4: Delta f of Eq. 13 for m = 2 cables over all force pairs (f_1, f_2).
+
+    f_ref is the mean of the limits, as in the paper. Arrows show the direction of Delta f,
+    coloured by p (Eq. 12); the dashed box is the feasible set of Eq. 4. Inside the box p = 1
+    and Delta f = -f^ points straight at f_ref 1; outside, the signed power skews it towards the
+    most-violating cable.
+    """
+    from fcn_fmu.algorithm import force_correction
+
+    plt = _pyplot()
+    f_ref = 0.5 * (f_min + f_max)
+    values = np.linspace(*f_range, grid)
+    F1, F2 = np.meshgrid(values, values)
+    U, V, P = np.zeros_like(F1), np.zeros_like(F1), np.zeros_like(F1)
+    identity = np.eye(2)  # m = 2 with no platform constraint: the nullspace is all of R^2
+    for idx in np.ndindex(F1.shape):
+        f = np.array([F1[idx], F2[idx]])
+        _, delta_f, p = force_correction(f, identity, f_ref, f_min, f_max, p_scale)
+        U[idx], V[idx], P[idx] = delta_f[0], delta_f[1], p
+    norm = np.hypot(U, V)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        Un, Vn = np.where(norm > 0, U / norm, 0.0), np.where(norm > 0, V / norm, 0.0)
+    fig, ax = plt.subplots(figsize=(6.4, 5.6))
+    q = ax.quiver(F1, F2, Un, Vn, P, cmap="viridis", pivot="mid", scale=grid * 1.1)
+    fig.colorbar(q, ax=ax, label="p (Eq. 12)")
+    ax.plot(
+        [f_min, f_max, f_max, f_min, f_min],
+        [f_min, f_min, f_max, f_max, f_min],
+        "k--",
+        lw=1.2,
+        label="force limits (Eq. 4)",
+    )
+    ax.plot([f_ref], [f_ref], "r*", ms=12, label="$f_{ref}$")
+    ax.set_xlabel("$f_1$ [N]")
+    ax.set_ylabel("$f_2$ [N]")
+    ax.set_title(f"$\\Delta f$ of Eq. 13 for m = 2 ($p_{{scale}}$ = {p_scale:g})")
+    ax.set_aspect("equal")
+    ax.legend(loc="upper left", fontsize=8)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)
     return path
