@@ -1,0 +1,493 @@
+"""``FmuSlave``: the base class of every pythonfmu slave of the project.
+
+Why a base class at all: pythonfmu 0.7.0 leaves several things to each slave that must behave the
+same in all our FMUs. The facts below were checked against pythonfmu 0.7.0's Linux binary with
+fmpy 0.3.32 (see ``tests/fmu_common``):
+
+* An exception escaping any Python callback (``do_step``, ``set_real``,
+  ``exit_initialization_mode``, ...) is turned into ``fmi2Fatal`` with the log message
+  ``"Fatal py exception encountered: [doStep] PyObject_CallMethod\\nValueError('...')"``
+  (no traceback). ``fmi2Fatal`` means "all instances are corrupt, call nothing any more" to a
+  compliant master, which is far too strong for a bad input.
+* The only non-fatal failure a Python slave can produce is ``do_step`` returning ``False``, which
+  pythonfmu maps to ``fmi2Discard``; fmpy raises ``FMICallException`` for it, so the master sees it.
+  Setters and the initialization calls have no way to return ``fmi2Error``.
+* ``self.log(msg, Fmi2Status.error)`` is forwarded to the FMI logger callback after the call
+  returns, with the category ``logStatusError``.
+* ``fmi2GetFMUstate`` returns whatever ``_get_fmu_state`` returns (by default only the values of the
+  registered variables, read through their getters); ``fmi2SetFMUstate`` passes it back to
+  ``_set_fmu_state``. Serialization uses the class' ``_fmu_state_to_bytes``/``_from_bytes``
+  (JSON by default, which cannot hold numpy arrays).
+* ``setup_experiment`` is called as ``setup_experiment(start_time, stop_time, tolerance)``;
+  ``fmi2Reset`` constructs a fresh instance of the Python class.
+
+So this class:
+
+* catches every exception in the FMI callbacks, logs it (type, message, traceback) with status
+  error, and puts the instance into a sticky error state: the failing ``doStep``, and every later
+  one, returns ``False`` (``fmi2Discard``) until ``fmi2Reset``, ``fmi2FreeInstance`` or a
+  ``fmi2SetFMUstate`` to a state saved before the error. This mimics FMI's ``fmi2Error`` (only
+  reset/free allowed) as far as pythonfmu permits; errors raised in setters or initialization are
+  logged immediately and reported as a failing status at the next ``doStep``;
+* checks all Real inputs for NaN/inf before each step;
+* registers scalar and vector variables (``x[1]``..``x[n]``, FMI2 structured names) bound to
+  attributes, with units, descriptions and legal causality/variability/initial;
+* captures the FULL state for ``fmi2GetFMUstate``: the registered variables plus whatever
+  :meth:`get_internal_state` returns (deep-copied), and serializes it with pickle;
+* offers :meth:`check_sample_time` for slaves with a fixed internal sample time.
+
+Subclasses implement :meth:`initialize` and :meth:`step` instead of pythonfmu's
+``exit_initialization_mode``/``do_step``.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import pickle
+import traceback
+from collections.abc import Callable, Sequence
+from typing import Any
+from xml.etree.ElementTree import Element
+
+import numpy as np
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
+from pythonfmu.enums import Fmi2Initial, Fmi2Status
+
+__all__ = ["FmuSlave", "SampleTimeError", "check_finite"]
+
+Scalar = float | int | bool | str
+
+
+class SampleTimeError(ValueError):
+    """A communication step that is not a whole multiple of the slave's fixed sample time."""
+
+
+def check_finite(name: str, value: Any) -> None:
+    """Raise ValueError naming the variable if ``value`` (scalar or array) contains NaN or inf.
+
+    NaN propagates silently through numpy; a slave should reject it where it enters, with the name
+    of the offending variable, rather than produce garbage forces or poses several steps later.
+    """
+    arr = np.asarray(value, dtype=float)
+    if not np.all(np.isfinite(arr)):
+        bad = np.flatnonzero(~np.isfinite(arr.ravel()))
+        where = "" if arr.ndim == 0 else f" at 1-based index {[int(i) + 1 for i in bad]}"
+        raise ValueError(f"{name} is not finite{where}: {arr.tolist()}")
+
+
+class _RealWithUnit(Real):
+    """pythonfmu's Real has no ``unit`` attribute; this adds it to the XML."""
+
+    def __init__(self, name: str, unit: str | None = None, **kwargs: Any) -> None:
+        super().__init__(name, **kwargs)
+        self.unit = unit
+
+    def to_xml(self) -> Element:
+        """pythonfmu's XML node with ``unit`` added to the ``<Real>`` child."""
+        node = super().to_xml()
+        if self.unit:
+            node.find("Real").set("unit", self.unit)
+        return node
+
+
+_TYPES: dict[type, type] = {bool: Boolean, int: Integer, float: Real, str: String}
+
+
+def _python_type(value: Any) -> type:
+    """The FMI-relevant Python type of a start value (bool before int: bool is an int)."""
+    if isinstance(value, bool | np.bool_):
+        return bool
+    if isinstance(value, int | np.integer):
+        return int
+    if isinstance(value, float | np.floating):
+        return float
+    if isinstance(value, str):
+        return str
+    raise TypeError(f"unsupported FMI variable value {value!r} of type {type(value).__name__}")
+
+
+class FmuSlave(Fmi2Slave):
+    """Base class of the project's co-simulation slaves; see the module docstring for why.
+
+    Class attributes a subclass may set:
+
+    ``sample_time``
+        fixed internal sample time in s, or None; used by :meth:`check_sample_time`.
+    ``check_inputs_finite``
+        reject NaN/inf in any Real input before each step (default True).
+    """
+
+    sample_time: float | None = None
+    check_inputs_finite: bool = True
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.start_time = 0.0
+        self.stop_time: float | None = None
+        self.time = 0.0  # end time of the last successful step (or the start time)
+        self.error: str | None = None  # set by a failure; sticky until reset/state restore
+        self._real_inputs: list[tuple[str, Callable[[], Any]]] = []
+
+    # --- hooks for subclasses ---------------------------------------------------------------
+
+    def initialize(self, start_time: float) -> None:
+        """Called at the end of initialization mode: parameters and inputs are final now.
+
+        Compute the outputs for ``start_time`` here and validate parameters (raise ValueError).
+        """
+
+    def step(self, current_time: float, step_size: float) -> None:
+        """Advance from ``current_time`` to ``current_time + step_size``; raise on failure."""
+        raise NotImplementedError
+
+    def get_internal_state(self) -> Any:
+        """State not held in registered variables (e.g. ``model.get_state()``), for FMU state.
+
+        The registered variables are saved automatically. Return anything picklable; it is
+        deep-copied, so returning live arrays is fine.
+        """
+        return None
+
+    def set_internal_state(self, state: Any) -> None:
+        """Restore what :meth:`get_internal_state` returned (a private deep copy of it)."""
+
+    # --- variable registration --------------------------------------------------------------
+
+    def add_parameter(
+        self,
+        name: str,
+        value: Scalar,
+        *,
+        description: str,
+        unit: str | None = None,
+        tunable: bool = False,
+    ) -> None:
+        """A scalar parameter ``self.<name>`` (causality parameter, initial exact, start=value).
+
+        ``fixed`` parameters may be set until the end of initialization mode; ``tunable=True``
+        also allows changes between steps (the slave must then cope with them in ``step``).
+        """
+        setattr(self, name, value)
+        self._register_scalar(
+            name,
+            _python_type(value),
+            causality=Fmi2Causality.parameter,
+            variability=Fmi2Variability.tunable if tunable else Fmi2Variability.fixed,
+            initial=Fmi2Initial.exact,
+            description=description,
+            unit=unit,
+        )
+
+    def add_input(
+        self, name: str, start: Scalar, *, description: str, unit: str | None = None
+    ) -> None:
+        """A scalar input ``self.<name>``: Real inputs are continuous, others discrete."""
+        setattr(self, name, start)
+        kind = _python_type(start)
+        self._register_scalar(
+            name,
+            kind,
+            causality=Fmi2Causality.input,
+            variability=self._signal_variability(kind),
+            initial=None,  # FMI 2.0: no initial attribute on inputs, a start value is required
+            description=description,
+            unit=unit,
+        )
+        if kind is float:
+            self._real_inputs.append((name, lambda: getattr(self, name)))
+
+    def add_output(
+        self, name: str, start: Scalar, *, description: str, unit: str | None = None
+    ) -> None:
+        """A scalar output ``self.<name>`` (initial calculated: set it in :meth:`initialize`).
+
+        The type follows ``start``: ``0.0`` gives a continuous Real, ``0`` a discrete Integer.
+        """
+        setattr(self, name, start)
+        kind = _python_type(start)
+        self._register_scalar(
+            name,
+            kind,
+            causality=Fmi2Causality.output,
+            variability=self._signal_variability(kind),
+            initial=Fmi2Initial.calculated,
+            description=description,
+            unit=unit,
+        )
+
+    def add_vector_parameter(
+        self,
+        name: str,
+        values: Sequence[float] | np.ndarray,
+        *,
+        description: str,
+        unit: str | Sequence[str | None] | None = None,
+        tunable: bool = False,
+    ) -> None:
+        """Real parameters ``name[1]``..``name[n]`` bound to the float array ``self.<name>``."""
+        self._add_vector(
+            name,
+            values,
+            causality=Fmi2Causality.parameter,
+            variability=Fmi2Variability.tunable if tunable else Fmi2Variability.fixed,
+            initial=Fmi2Initial.exact,
+            description=description,
+            unit=unit,
+        )
+
+    def add_vector_input(
+        self,
+        name: str,
+        start: Sequence[float] | np.ndarray,
+        *,
+        description: str,
+        unit: str | Sequence[str | None] | None = None,
+    ) -> None:
+        """Continuous Real inputs ``name[1]``..``name[n]`` bound to ``self.<name>``."""
+        self._add_vector(
+            name,
+            start,
+            causality=Fmi2Causality.input,
+            variability=Fmi2Variability.continuous,
+            initial=None,
+            description=description,
+            unit=unit,
+        )
+        self._real_inputs.append((name, lambda: getattr(self, name)))
+
+    def add_vector_output(
+        self,
+        name: str,
+        start: Sequence[float] | np.ndarray,
+        *,
+        description: str,
+        unit: str | Sequence[str | None] | None = None,
+    ) -> None:
+        """Continuous Real outputs ``name[1]``..``name[n]`` bound to ``self.<name>``."""
+        self._add_vector(
+            name,
+            start,
+            causality=Fmi2Causality.output,
+            variability=Fmi2Variability.continuous,
+            initial=Fmi2Initial.calculated,
+            description=description,
+            unit=unit,
+        )
+
+    @staticmethod
+    def _signal_variability(kind: type) -> Fmi2Variability:
+        # FMI 2.0: only Real variables may be continuous.
+        return Fmi2Variability.continuous if kind is float else Fmi2Variability.discrete
+
+    def _register_scalar(
+        self,
+        name: str,
+        kind: type,
+        *,
+        causality: Fmi2Causality,
+        variability: Fmi2Variability,
+        initial: Fmi2Initial | None,
+        description: str,
+        unit: str | None,
+    ) -> None:
+        if "." in name or "[" in name:
+            raise ValueError(f"scalar variable name {name!r} must be a plain identifier")
+        convert = kind
+
+        def getter() -> Any:
+            return getattr(self, name)
+
+        def setter(value: Any) -> None:
+            setattr(self, name, convert(value))
+
+        common = dict(
+            causality=causality,
+            variability=variability,
+            initial=initial,
+            description=description,
+            getter=getter,
+            setter=setter,
+        )
+        if kind is float:
+            var = _RealWithUnit(name, unit=unit, **common)
+        else:
+            if unit is not None:
+                raise ValueError(f"{name}: only Real variables can have a unit")
+            var = _TYPES[kind](name, **common)
+        self.register_variable(var)
+
+    def _add_vector(
+        self,
+        name: str,
+        values: Sequence[float] | np.ndarray,
+        *,
+        causality: Fmi2Causality,
+        variability: Fmi2Variability,
+        initial: Fmi2Initial | None,
+        description: str,
+        unit: str | Sequence[str | None] | None,
+    ) -> None:
+        arr = np.array(values, dtype=float)
+        if arr.ndim != 1 or arr.size == 0:
+            raise ValueError(f"{name}: a vector variable needs a non-empty 1-d array")
+        setattr(self, name, arr)
+        units = [unit] * arr.size if unit is None or isinstance(unit, str) else list(unit)
+        if len(units) != arr.size:
+            raise ValueError(f"{name}: {len(units)} units for {arr.size} elements")
+        for i in range(arr.size):
+            # The attribute is looked up on every access, so a slave may rebind self.<name> to a
+            # new array of the same length without breaking the FMI variables.
+            def getter(i: int = i) -> float:
+                return float(getattr(self, name)[i])
+
+            def setter(value: float, i: int = i) -> None:
+                getattr(self, name)[i] = value
+
+            self.register_variable(
+                _RealWithUnit(
+                    f"{name}[{i + 1}]",
+                    unit=units[i],
+                    causality=causality,
+                    variability=variability,
+                    initial=initial,
+                    description=f"{description} ({i + 1} of {arr.size})",
+                    getter=getter,
+                    setter=setter,
+                )
+            )
+
+    # --- helpers ------------------------------------------------------------------------------
+
+    def check_sample_time(self, step_size: float, rel_tol: float = 1e-9) -> int:
+        """Number of internal samples in a communication step of ``step_size`` seconds.
+
+        Slaves with a fixed sample time (a discrete controller, a fixed-step integrator) must not
+        silently run a step of the wrong length: a step that is not a whole multiple of
+        ``sample_time`` (within ``rel_tol`` relative to the step) raises :class:`SampleTimeError`.
+        """
+        ts = self.sample_time
+        if ts is None or not ts > 0.0:
+            raise SampleTimeError(f"{type(self).__name__} has no positive sample_time set")
+        n = round(step_size / ts)
+        if n < 1 or abs(step_size - n * ts) > rel_tol * max(step_size, ts):
+            raise SampleTimeError(
+                f"communication step size {step_size!r} s is not a whole multiple of the fixed "
+                f"sample time {ts!r} s of {type(self).__name__}; use a step of n * {ts!r} s"
+            )
+        return int(n)
+
+    def fail(self, what: str, exc: BaseException) -> None:
+        """Enter the sticky error state and log ``exc`` with status error through the FMI logger."""
+        self.error = f"{what}: {type(exc).__name__}: {exc}"
+        tb = "".join(traceback.format_exception(exc)).rstrip()
+        self.log(
+            f"[{self.instance_name}] {what} failed: {type(exc).__name__}: {exc}\n{tb}",
+            Fmi2Status.error,
+        )
+
+    def _guarded(self, what: str, fn: Callable[..., Any], *args: Any) -> bool:
+        """Run ``fn(*args)``; on an exception log it, set the error state and return False."""
+        try:
+            fn(*args)
+        except Exception as exc:  # every error must reach the FMI logger
+            self.fail(what, exc)
+            return False
+        return True
+
+    # --- pythonfmu callbacks (do not override in subclasses) --------------------------------
+
+    def setup_experiment(
+        self, start_time: float, stop_time: float | None = None, tolerance: float | None = None
+    ) -> None:
+        """Remember the start/stop time of the experiment."""
+        self.start_time = float(start_time)
+        self.stop_time = None if stop_time is None else float(stop_time)
+        self.time = self.start_time
+
+    def exit_initialization_mode(self) -> None:
+        """Run :meth:`initialize` under the error guard."""
+        self._guarded("fmi2ExitInitializationMode", self._initialize)
+
+    def _initialize(self) -> None:
+        self._check_inputs()
+        self.initialize(self.start_time)
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        """Run :meth:`step` under the error guard; False (``fmi2Discard``) on any failure."""
+        if self.error is not None:
+            self.log(
+                f"[{self.instance_name}] fmi2DoStep refused at t={current_time!r}: the instance is "
+                f"in the error state since {self.error}; reset or free it",
+                Fmi2Status.error,
+            )
+            return False
+        ok = self._guarded("fmi2DoStep", self._step, current_time, step_size)
+        if ok:
+            self.time = current_time + step_size
+        return ok
+
+    def _step(self, current_time: float, step_size: float) -> None:
+        if not (math.isfinite(step_size) and step_size > 0.0):
+            raise ValueError(f"communication step size must be > 0, got {step_size!r}")
+        self._check_inputs()
+        self.step(current_time, step_size)
+
+    def _check_inputs(self) -> None:
+        if self.check_inputs_finite:
+            for name, get in self._real_inputs:
+                check_finite(f"input {name}", get())
+
+    def set_real(self, vrs: list[int], values: list[float]) -> None:
+        """pythonfmu's setter under the error guard (an exception here would be fatal)."""
+        self._guarded("fmi2SetReal", super().set_real, vrs, values)
+
+    def set_integer(self, vrs: list[int], values: list[int]) -> None:
+        """pythonfmu's setter under the error guard (an exception here would be fatal)."""
+        self._guarded("fmi2SetInteger", super().set_integer, vrs, values)
+
+    def set_boolean(self, vrs: list[int], values: list[bool]) -> None:
+        """pythonfmu's setter under the error guard (an exception here would be fatal)."""
+        self._guarded("fmi2SetBoolean", super().set_boolean, vrs, values)
+
+    def set_string(self, vrs: list[int], values: list[str]) -> None:
+        """pythonfmu's setter under the error guard (an exception here would be fatal)."""
+        self._guarded("fmi2SetString", super().set_string, vrs, values)
+
+    # --- FMU state -------------------------------------------------------------------------------
+
+    def _get_fmu_state(self) -> dict[str, Any]:
+        """Everything needed to repeat a step bit-identically (see :meth:`get_internal_state`)."""
+        return {
+            "variables": {vr: var.getter() for vr, var in self.vars.items()},
+            "internal": copy.deepcopy(self.get_internal_state()),
+            "time": self.time,
+            "start_time": self.start_time,
+            "stop_time": self.stop_time,
+            "error": self.error,
+        }
+
+    def _set_fmu_state(self, state: dict[str, Any]) -> None:
+        """Restore a state from :meth:`_get_fmu_state`; the saved state stays reusable."""
+        try:
+            for vr, value in state["variables"].items():
+                setter = self.vars[vr].setter
+                if setter is not None:
+                    setter(value)
+            self.set_internal_state(copy.deepcopy(state["internal"]))
+            self.time = state["time"]
+            self.start_time = state["start_time"]
+            self.stop_time = state["stop_time"]
+            self.error = state["error"]
+        except Exception as exc:
+            self.fail("fmi2SetFMUstate", exc)
+
+    @staticmethod
+    def _fmu_state_to_bytes(state: dict[str, Any]) -> bytes:
+        # pickle, not pythonfmu's JSON: the internal state is typically numpy arrays. Only bytes
+        # produced by this FMU should be deserialized (pickle is not safe on untrusted data).
+        return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+
+    @staticmethod
+    def _fmu_state_from_bytes(data: bytes) -> dict[str, Any]:
+        return pickle.loads(data)  # only our own bytes: see _fmu_state_to_bytes
