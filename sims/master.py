@@ -1,0 +1,479 @@
+"""A fixed-step co-simulation master on fmpy's FMU2Slave API.
+
+The system (components, parameters, connections) comes from an SSP System Structure Description
+(``.ssd``, parsed with fmpy's SSP reader). The master instantiates every component, applies the
+parameter bindings and overrides, initializes, then steps all components with the same
+communication step and routes outputs to inputs.
+
+Ordering (Jacobi, as on a PLC): at each communication point t_k every input is set from the
+outputs the components had at t_k, then every component steps from t_k to t_k+1. The controller
+therefore computes its command from the forces the plant measured at t_k (at the end of the
+previous cycle), and the plant applies that command during the next step, [t_k+1, t_k+2): one
+cycle of I/O delay, as a PLC that reads its inputs at the start of a cycle and writes its
+outputs at the end. Because no component sees another's output of the same step, the order in
+which components step does not matter, and the same run always gives the same numbers.
+
+Everything is freed when the run ends, also when a step fails: the error names the component,
+the time, and the messages the FMU logged.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import shutil
+import tempfile
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import (
+    FMU2Slave,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+    fmi2Real,
+    fmi2ValueReference,
+)
+
+__all__ = [
+    "SystemSpec",
+    "ComponentSpec",
+    "Connection",
+    "MasterError",
+    "read_ssd",
+    "simulate",
+    "Result",
+    "write_csv",
+]
+
+_SSD_NS = {
+    "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+    "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+}
+
+
+class MasterError(RuntimeError):
+    """A co-simulation failed; the message names the component, the time and the FMU's log."""
+
+
+@dataclass
+class ComponentSpec:
+    """One FMU of the system: instance name, FMU file name, parameter values from the .ssd."""
+
+    name: str
+    source: str
+    parameters: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Connection:
+    """Output ``start`` (component, variable) drives input ``end`` (component, variable)."""
+
+    start: tuple[str, str]
+    end: tuple[str, str]
+
+
+@dataclass
+class SystemSpec:
+    """A system read from an .ssd: components in file order, connections, default step."""
+
+    name: str
+    components: list[ComponentSpec]
+    connections: list[Connection]
+    step_size: float | None = None
+    stop_time: float | None = None
+
+
+def _parameter_value(kind: str, text: str) -> Any:
+    if kind == "Real":
+        return float(text)
+    if kind == "Integer":
+        return int(text)
+    if kind == "Boolean":
+        return text.strip().lower() in ("true", "1")
+    return text
+
+
+def read_ssd(path: str | Path) -> SystemSpec:
+    """Read an SSP 1.0 System Structure Description with fmpy's parser (validated).
+
+    Components' ``source`` is kept as its file name: the master looks the FMUs up in a directory
+    (``fmu_dir`` of :func:`simulate`), an SSP archive keeps them in ``resources/``. Inline
+    parameter bindings (``ssd:ParameterValues``) become the components' parameters.
+    """
+    from fmpy.ssp.ssd import handle_system, validate_tree
+    from lxml import etree
+
+    path = Path(path)
+    try:
+        root = etree.parse(str(path)).getroot()
+    except (OSError, etree.XMLSyntaxError) as exc:
+        raise MasterError(f"cannot read system description {path}: {exc}") from None
+    try:
+        validate_tree(root, "SystemStructureDescription.xsd")
+    except Exception as exc:  # fmpy raises a bare Exception with the schema messages
+        raise MasterError(
+            f"{path} is not a valid SSP System Structure Description: {exc}"
+        ) from None
+    system = handle_system(root.find("ssd:System", _SSD_NS), filename=str(path))
+    components = []
+    for element in system.elements:
+        params: dict[str, Any] = {}
+        for binding in element.parameterBindings:
+            for pset in binding.parameterValues:
+                for p in pset.parameters:
+                    params[p.name] = _parameter_value(p.type, p.value)
+        components.append(ComponentSpec(element.name, Path(element.source).name, params))
+    connections = [
+        Connection((c.startElement, c.startConnector), (c.endElement, c.endConnector))
+        for c in system.connections
+    ]
+    step = stop = None
+    de = root.find("ssd:DefaultExperiment", _SSD_NS)
+    if de is not None:
+        stop = float(de.get("stopTime")) if de.get("stopTime") else None
+    annotation = root.find(".//ssd:Annotation[@type='org.cdpr-fcn.master']", _SSD_NS)
+    if annotation is not None and len(annotation):
+        step = float(annotation[0].get("stepSize"))
+    return SystemSpec(root.get("name") or path.stem, components, connections, step, stop)
+
+
+@dataclass
+class Result:
+    """Recorded values at every communication point: ``time`` and one column per variable."""
+
+    names: list[str]
+    data: np.ndarray  # (steps + 1, 1 + len(names)); column 0 is time
+
+    @property
+    def time(self) -> np.ndarray:
+        return self.data[:, 0]
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        try:
+            return self.data[:, 1 + self.names.index(name)]
+        except ValueError:
+            raise KeyError(f"no recorded variable {name!r}") from None
+
+    def vector(self, component: str, variable: str) -> np.ndarray:
+        """All recorded elements ``component.variable[1..]`` as a (steps + 1, n) array."""
+        cols = [
+            1 + i
+            for i, n in enumerate(self.names)
+            if n.startswith(f"{component}.{variable}[") and n.endswith("]")
+        ]
+        if not cols:
+            raise KeyError(f"no recorded vector {component}.{variable}")
+        return self.data[:, cols]
+
+
+def write_csv(result: Result, path: str | Path) -> Path:
+    """CSV in the FMI cross-check convention: quoted names, time first, full float precision."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    header = ",".join(f'"{n}"' for n in ["time", *result.names])
+    np.savetxt(path, result.data, delimiter=",", header=header, comments="", fmt="%.17g")
+    return path
+
+
+class _Instance:
+    """A live FMU instance with prepared value-reference arrays for fast batched get/set."""
+
+    def __init__(self, spec: ComponentSpec, fmu_path: Path, unzip_dir: str, messages: list[str]):
+        self.name = spec.name
+        self.md = read_model_description(str(fmu_path), validate=False)
+        self.variables = {v.name: v for v in self.md.modelVariables}
+        self.messages = messages
+        self.slave = FMU2Slave(
+            guid=self.md.guid,
+            unzipDirectory=unzip_dir,
+            modelIdentifier=self.md.coSimulation.modelIdentifier,
+            instanceName=spec.name,
+        )
+        self.instantiated = False
+
+    def variable(self, name: str) -> Any:
+        try:
+            return self.variables[name]
+        except KeyError:
+            raise MasterError(f"component {self.name} has no variable {name!r}") from None
+
+    def set_value(self, name: str, value: Any) -> None:
+        v = self.variable(name)
+        if v.type == "Real":
+            self.slave.setReal([v.valueReference], [float(value)])
+        elif v.type in ("Integer", "Enumeration"):
+            self.slave.setInteger([v.valueReference], [int(value)])
+        elif v.type == "Boolean":
+            self.slave.setBoolean([v.valueReference], [bool(value)])
+        else:
+            self.slave.setString([v.valueReference], [str(value)])
+
+
+class _RealBlock:
+    """Reals of one component read or written in one FMI call through preallocated arrays."""
+
+    def __init__(self, inst: _Instance, names: list[str]):
+        vrs = []
+        for n in names:
+            v = inst.variable(n)
+            if v.type != "Real":
+                raise MasterError(f"{inst.name}.{n} is {v.type}; only Real variables are routed")
+            vrs.append(v.valueReference)
+        self.n = len(vrs)
+        self.vr = (fmi2ValueReference * self.n)(*vrs)
+        self.buf = (fmi2Real * self.n)()
+        self.values = np.ctypeslib.as_array(self.buf)
+        self.component = inst.slave.component
+        self.get = inst.slave._functions["fmi2GetReal"]
+        self.set = inst.slave._functions["fmi2SetReal"]
+
+
+def simulate(
+    system: SystemSpec | str | Path,
+    fmu_dir: str | Path,
+    stop_time: float,
+    step_size: float = 1e-3,
+    *,
+    parameters: Mapping[str, Any] | None = None,
+    inputs: Mapping[str, Callable[[float], float]] | None = None,
+    record: list[str] | None = None,
+    progress: bool | None = None,
+    log: Callable[[str], None] | None = None,
+) -> Result:
+    """Run the system from t = 0 to ``stop_time`` at a fixed communication step.
+
+    parameters: overrides ``{"Component.variable": value}`` applied after the .ssd's bindings.
+    inputs: external signals ``{"Component.input": f(t)}`` set at each communication point (for
+        inputs no connection drives, e.g. a payload schedule).
+    record: the Real variables ``"Component.variable"`` to record (default: every output of
+        every component, i.e. every connected signal at its source, plus the external inputs).
+    progress: show a progress bar (default: when the run has more than 5,000 steps).
+    """
+    spec = system if isinstance(system, SystemSpec) else read_ssd(system)
+    fmu_dir = Path(fmu_dir)
+    if step_size <= 0.0 or not np.isfinite(step_size):
+        raise MasterError(f"step size must be a positive number, got {step_size}")
+    n_steps = int(round(stop_time / step_size))
+    if n_steps < 1 or abs(n_steps * step_size - stop_time) > 1e-9 * max(1.0, stop_time):
+        raise MasterError(
+            f"stop time {stop_time} s must be a positive multiple of the step {step_size} s"
+        )
+    names = {c.name for c in spec.components}
+    for conn in spec.connections:
+        for comp, _ in (conn.start, conn.end):
+            if comp not in names:
+                raise MasterError(f"connection {conn} refers to unknown component {comp!r}")
+
+    workdir = tempfile.mkdtemp(prefix="cdpr-fcn-master-")
+    instances: dict[str, _Instance] = {}
+    messages: dict[str, list[str]] = {c.name: [] for c in spec.components}
+    unzipped: dict[str, str] = {}
+
+    def logger(env, instance_name, status, category, message):  # noqa: ANN001 (C callback)
+        name = instance_name.decode("utf-8", "replace") if instance_name else "?"
+        text = message.decode("utf-8", "replace") if message else ""
+        messages.setdefault(name, []).append(text)
+        if log is not None:
+            log(f"[{name}] {text}")
+
+    callbacks = fmi2CallbackFunctions()
+    callbacks.logger = fmi2CallbackLoggerTYPE(logger)
+    callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(_calloc())
+    callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(_free())
+
+    def fail(comp: str, what: str, exc: Exception, t: float | None = None) -> MasterError:
+        at = "" if t is None else f" at t = {t:.6g} s"
+        logged = "; ".join(messages.get(comp, [])[-5:])
+        detail = f": {logged}" if logged else ""
+        return MasterError(f"component {comp} failed in {what}{at} ({exc}){detail}")
+
+    try:
+        for comp in spec.components:
+            fmu_path = fmu_dir / comp.source
+            if not fmu_path.is_file():
+                raise MasterError(
+                    f"FMU {comp.source} of component {comp.name} not found in {fmu_dir} "
+                    "(run `cdpr-fcn build` first)"
+                )
+            if comp.source not in unzipped:
+                unzipped[comp.source] = extract(
+                    str(fmu_path), unzipdir=str(Path(workdir) / comp.source)
+                )
+            inst = _Instance(comp, fmu_path, unzipped[comp.source], messages[comp.name])
+            instances[comp.name] = inst
+            try:
+                inst.slave.instantiate(callbacks=callbacks, loggingOn=False)
+                inst.instantiated = True
+                inst.slave.setupExperiment(startTime=0.0, stopTime=stop_time)
+            except Exception as exc:
+                raise fail(comp.name, "instantiation", exc) from None
+
+        overrides: dict[str, dict[str, Any]] = {c.name: dict(c.parameters) for c in spec.components}
+        for key, value in (parameters or {}).items():
+            comp, _, var = key.partition(".")
+            if comp not in overrides:
+                raise MasterError(f"parameter {key!r}: no component {comp!r} in the system")
+            overrides[comp][var] = value
+        for comp, values in overrides.items():
+            for var, value in values.items():
+                try:
+                    instances[comp].set_value(var, value)
+                except MasterError:
+                    raise
+                except Exception as exc:
+                    raise fail(comp, f"setting {var} = {value!r}", exc) from None
+
+        # one block per (component, role): outputs read, inputs written
+        out_names: dict[str, list[str]] = {c: [] for c in instances}
+        in_names: dict[str, list[str]] = {c: [] for c in instances}
+        routes: list[tuple[str, int, str, int]] = []
+        for conn in spec.connections:
+            (sc, sv), (ec, ev) = conn.start, conn.end
+            if sv not in out_names[sc]:
+                out_names[sc].append(sv)
+            in_names[ec].append(ev)
+            routes.append((sc, out_names[sc].index(sv), ec, len(in_names[ec]) - 1))
+        ext = dict(inputs or {})
+        ext_targets = []
+        for key in ext:
+            comp, _, var = key.partition(".")
+            if comp not in instances:
+                raise MasterError(f"input {key!r}: no component {comp!r} in the system")
+            in_names[comp].append(var)
+            ext_targets.append((key, comp, len(in_names[comp]) - 1))
+        if record is None:
+            for comp, inst in instances.items():
+                for v in inst.md.modelVariables:
+                    if (
+                        v.causality == "output"
+                        and v.type == "Real"
+                        and v.name not in out_names[comp]
+                    ):
+                        out_names[comp].append(v.name)
+            record_keys = [f"{c}.{n}" for c, ns in out_names.items() for n in ns] + list(ext)
+        else:
+            record_keys = list(record)
+            for key in record_keys:
+                comp, _, var = key.partition(".")
+                if comp not in instances:
+                    raise MasterError(f"record {key!r}: no component {comp!r} in the system")
+                if var not in out_names[comp] and key not in ext:
+                    out_names[comp].append(var)
+        outs = {c: _RealBlock(instances[c], ns) for c, ns in out_names.items() if ns}
+        ins = {c: _RealBlock(instances[c], ns) for c, ns in in_names.items() if ns}
+        route_arrays = [(outs[sc].values, si, ins[ec].values, ei) for sc, si, ec, ei in routes]
+        rec_src = []
+        for key in record_keys:
+            if key in ext:
+                _, comp, idx = next(t for t in ext_targets if t[0] == key)
+                rec_src.append((ins[comp].values, idx))
+            else:
+                comp, _, var = key.partition(".")
+                rec_src.append((outs[comp].values, out_names[comp].index(var)))
+
+        for name, inst in instances.items():
+            try:
+                inst.slave.enterInitializationMode()
+                inst.slave.exitInitializationMode()
+            except Exception as exc:
+                raise fail(name, "initialization", exc) from None
+
+        data = np.empty((n_steps + 1, 1 + len(record_keys)))
+        order = list(instances)
+        steppers = [
+            (n, instances[n].slave._functions["fmi2DoStep"], instances[n].slave.component)
+            for n in order
+        ]
+        show = (n_steps > 5000) if progress is None else progress
+        bar = _progress(n_steps, show, spec.name)
+
+        def read_outputs(t: float) -> None:
+            for name, blk in outs.items():
+                status = blk.get(blk.component, blk.vr, blk.n, blk.buf)
+                if status > 1:
+                    raise fail(name, "fmi2GetReal", RuntimeError(f"status {status}"), t)
+
+        def record_row(k: int, t: float) -> None:
+            row = data[k]
+            row[0] = t
+            for j, (src, idx) in enumerate(rec_src, start=1):
+                row[j] = src[idx]
+
+        read_outputs(0.0)
+        for k in range(n_steps):
+            t = k * step_size
+            for src, si, dst, di in route_arrays:
+                dst[di] = src[si]
+            for key, comp, idx in ext_targets:
+                ins[comp].values[idx] = ext[key](t)
+            for name, blk in ins.items():
+                status = blk.set(blk.component, blk.vr, blk.n, blk.buf)
+                if status > 1:
+                    raise fail(name, "fmi2SetReal", RuntimeError(f"status {status}"), t)
+            record_row(k, t)
+            for name, do_step, component in steppers:
+                status = do_step(component, t, step_size, 1)
+                if status > 1:
+                    raise fail(name, "fmi2DoStep", RuntimeError(f"status {status}"), t)
+            read_outputs(t + step_size)
+            bar.update(1)
+        t_end = n_steps * step_size
+        for key, comp, idx in ext_targets:
+            ins[comp].values[idx] = ext[key](t_end)
+        for src, si, dst, di in route_arrays:
+            dst[di] = src[si]
+        record_row(n_steps, t_end)
+        bar.close()
+        for name, inst in instances.items():
+            try:
+                inst.slave.terminate()
+            except Exception as exc:
+                raise fail(name, "terminate", exc, t_end) from None
+        return Result(record_keys, data)
+    finally:
+        for inst in instances.values():
+            if inst.instantiated:
+                try:
+                    inst.slave.freeInstance()
+                except Exception:  # freeing must not hide the original error
+                    pass
+        shutil.rmtree(workdir, ignore_errors=True)
+
+
+def _calloc() -> Callable[[int, int], int]:
+    from fmpy import calloc
+
+    return calloc
+
+
+def _free() -> Callable[[int], None]:
+    from fmpy import free
+
+    return free
+
+
+class _NoBar:
+    def update(self, n: int) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def _progress(total: int, show: bool, desc: str) -> Any:
+    if not show:
+        return _NoBar()
+    try:
+        from tqdm import tqdm
+    except ImportError:
+        return _NoBar()
+    return tqdm(total=total, desc=desc, unit="step", unit_scale=True, leave=False)
+
+
+# ctypes keeps the callbacks alive only while referenced; the master holds them for the run
+_ = ctypes
