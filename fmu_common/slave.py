@@ -13,7 +13,13 @@ fmpy 0.3.32 (see ``tests/fmu_common``):
   pythonfmu maps to ``fmi2Discard``; fmpy raises ``FMICallException`` for it, so the master sees it.
   Setters and the initialization calls have no way to return ``fmi2Error``.
 * ``self.log(msg, Fmi2Status.error)`` is forwarded to the FMI logger callback after the call
-  returns, with the category ``logStatusError``.
+  returns, with the category ``logStatusError`` -- but only if the host instantiated with
+  ``loggingOn=fmi2True`` (fmpy: ``debug_logging=True``) or called ``fmi2SetDebugLogging``; without
+  it pythonfmu drops every message, errors included.
+* fmpy's ``simulate_fmu`` answers ``fmi2Discard`` by asking
+  ``fmi2GetBooleanStatus(fmi2Terminated)``, which pythonfmu answers with true, and then ends
+  the simulation early at the last successful time WITHOUT raising; the low-level
+  ``FMU2Slave.doStep`` raises ``FMICallException``.
 * ``fmi2GetFMUstate`` returns whatever ``_get_fmu_state`` returns (by default only the values of the
   registered variables, read through their getters); ``fmi2SetFMUstate`` passes it back to
   ``_set_fmu_state``. Serialization uses the class' ``_fmu_state_to_bytes``/``_from_bytes``
@@ -45,6 +51,7 @@ from __future__ import annotations
 import copy
 import math
 import pickle
+import sys
 import traceback
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -116,10 +123,15 @@ class FmuSlave(Fmi2Slave):
         fixed internal sample time in s, or None; used by :meth:`check_sample_time`.
     ``check_inputs_finite``
         reject NaN/inf in any Real input before each step (default True).
+    ``echo_errors_to_stderr``
+        also print errors to stderr (default True): pythonfmu forwards log messages to the FMI
+        logger only when the host enabled debug logging (``loggingOn``), so an error would
+        otherwise go unseen.
     """
 
     sample_time: float | None = None
     check_inputs_finite: bool = True
+    echo_errors_to_stderr: bool = True
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
@@ -381,10 +393,10 @@ class FmuSlave(Fmi2Slave):
         """Enter the sticky error state and log ``exc`` with status error through the FMI logger."""
         self.error = f"{what}: {type(exc).__name__}: {exc}"
         tb = "".join(traceback.format_exception(exc)).rstrip()
-        self.log(
-            f"[{self.instance_name}] {what} failed: {type(exc).__name__}: {exc}\n{tb}",
-            Fmi2Status.error,
-        )
+        message = f"[{self.instance_name}] {what} failed: {type(exc).__name__}: {exc}\n{tb}"
+        self.log(message, Fmi2Status.error)
+        if self.echo_errors_to_stderr:
+            print(f"{type(self).__name__} FMU error: {message}", file=sys.stderr, flush=True)
 
     def _guarded(self, what: str, fn: Callable[..., Any], *args: Any) -> bool:
         """Run ``fn(*args)``; on an exception log it, set the error state and return False."""

@@ -1,0 +1,111 @@
+"""Shared fixtures: the project's FMUs, built once per test session.
+
+``built_fmus`` builds every FMU of ``sims.build.FMUS`` (model identifier -> path);
+``glue_probe_fmu`` builds the test-only ``GlueProbe.fmu`` (tests/fmu_common/glue_probe_slave.py);
+``open_fmu`` instantiates an FMU with fmpy, records its log messages and frees it at teardown.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import sys
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pytest
+
+# pytest (prepend import mode) put this folder, tests/, on sys.path to import this conftest. The
+# test folders are named like the packages (tests/cdpr, tests/fmu_common, tests/sims, ...) and
+# have no __init__.py, so with tests/ on sys.path "import cdpr" would find tests/cdpr as an empty
+# namespace package before the installed package. Take it off again: nothing else needs it.
+_TESTS_DIR = str(Path(__file__).resolve().parent)
+sys.path[:] = [p for p in sys.path if str(Path(p or ".").resolve()) != _TESTS_DIR]
+
+
+@pytest.fixture(scope="session")
+def built_fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """All registry FMUs, built into a session temp dir: {model identifier: path}."""
+    from sims.build import build_all
+
+    paths = build_all(tmp_path_factory.mktemp("fmus"))
+    return {p.stem: p for p in paths}
+
+
+@pytest.fixture(scope="session")
+def glue_probe_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The test-only GlueProbe.fmu, built with the project's build pipeline."""
+    from sims.build import FmuSpec, build_fmu
+
+    spec = FmuSpec("tests/fmu_common/glue_probe_slave.py", ("fmu_common",))
+    return build_fmu(spec, tmp_path_factory.mktemp("probe_fmu"))
+
+
+@dataclass
+class OpenFmu:
+    """An instantiated FMU (``fmu``), its variables by name and the log messages it produced."""
+
+    fmu: object
+    vr: dict[str, int]
+    messages: list[tuple[int, str, str]] = field(default_factory=list)
+
+    def set(self, **values: float) -> None:
+        """Set Real variables by name."""
+        self.fmu.setReal([self.vr[k] for k in values], list(values.values()))
+
+    def real(self, *names: str) -> list[float]:
+        """Get Real variables by name."""
+        return self.fmu.getReal([self.vr[n] for n in names])
+
+    def errors(self) -> list[str]:
+        """Messages logged with status error (3) or worse."""
+        return [m for status, _, m in self.messages if status >= 3]
+
+
+@pytest.fixture
+def open_fmu(tmp_path: Path) -> Iterator[Callable[..., OpenFmu]]:
+    """Factory: ``open_fmu(path, name="inst")`` -> an instantiated, not yet initialized FMU."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import (
+        FMU2Slave,
+        calloc,
+        fmi2CallbackAllocateMemoryTYPE,
+        fmi2CallbackFreeMemoryTYPE,
+        fmi2CallbackFunctions,
+        fmi2CallbackLoggerTYPE,
+        free,
+    )
+    from fmpy.logging import addLoggerProxy
+
+    opened: list[OpenFmu] = []
+    keep_alive: list[object] = []
+
+    def factory(path: Path, name: str = "inst") -> OpenFmu:
+        md = read_model_description(str(path))
+        unzip = extract(str(path), unzipdir=str(tmp_path / f"{path.stem}_{name}"))
+        fmu = FMU2Slave(
+            guid=md.guid,
+            unzipDirectory=unzip,
+            modelIdentifier=md.coSimulation.modelIdentifier,
+            instanceName=name,
+        )
+        handle = OpenFmu(fmu, {v.name: v.valueReference for v in md.modelVariables})
+
+        def log(env, instance, status, category, message):  # noqa: ANN001
+            handle.messages.append(
+                (int(status), (category or b"").decode(), (message or b"").decode())
+            )
+
+        callbacks = fmi2CallbackFunctions()
+        callbacks.logger = fmi2CallbackLoggerTYPE(log)
+        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        addLoggerProxy(ctypes.byref(callbacks))
+        keep_alive.append(callbacks)
+        fmu.instantiate(callbacks=callbacks, loggingOn=True)
+        opened.append(handle)
+        return handle
+
+    yield factory
+    for handle in reversed(opened):
+        handle.fmu.freeInstance()
