@@ -52,7 +52,9 @@ class FmuSpec:
     unique among all FMUs. ``packages``: project folders to bundle into ``resources/`` (relative to
     the project root), normally ``fmu_common``, the FMU's own package and ``cdpr`` if used.
     ``can_get_and_set_state``/``can_serialize_state``: declare FMU state support (true for
-    slaves deriving from ``fmu_common.FmuSlave`` whose ``get_internal_state`` is complete).
+    slaves deriving from ``fmu_common.FmuSlave`` whose ``get_internal_state`` is complete and,
+    for serialization, picklable). ``can_handle_variable_step``: false for slaves that cannot
+    take steps of varying size (``check_sample_time`` still allows any multiple).
     """
 
     script: str

@@ -125,7 +125,13 @@ def test_state_restore_repeats_a_step(open_fmu, trajectory_fmu: Path) -> None:
     traj.fmu.setFMUstate(state)
     traj.fmu.doStep(0.1, 0.05)
     assert traj.real("x_des[1]", "s") == first
+    restored = traj.fmu.deSerializeFMUstate(traj.fmu.serializeFMUstate(state))
     traj.fmu.freeFMUstate(state)
+    traj.fmu.doStep(0.15, 0.3)
+    traj.fmu.setFMUstate(restored)
+    traj.fmu.doStep(0.1, 0.05)
+    assert traj.real("x_des[1]", "s") == first
+    traj.fmu.freeFMUstate(restored)
 
 
 def test_fmu_bundles_what_it_imports(trajectory_fmu: Path) -> None:
@@ -146,7 +152,8 @@ def test_fmu_bundles_what_it_imports(trajectory_fmu: Path) -> None:
 
 
 # Runs in a fresh interpreter that cannot import the project: the editable-install finder is
-# removed and project folders are dropped from sys.path, which is checked before loading.
+# removed and project folders are dropped from sys.path, which is checked before loading. The
+# project's packages and pythonfmu must then come from the FMU's resources folder.
 _ISOLATED = r"""
 import importlib.util, json, sys
 root = sys.argv[1]
@@ -159,7 +166,9 @@ unzip = extract(sys.argv[2], unzipdir=sys.argv[3])
 result = simulate_fmu(unzip, stop_time=0.4, output_interval=0.1, output=["x_des[1]", "phase"])
 print(json.dumps({
     "hidden": hidden,
-    "loaded_from": {m: sys.modules[m].__file__ for m in ("fmu_common", "trajectory_fmu")},
+    "loaded_from": {
+        m: sys.modules[m].__file__ for m in ("fmu_common", "trajectory_fmu", "pythonfmu")
+    },
     "x1": [float(v) for v in result["x_des[1]"]],
     "phase": [int(v) for v in result["phase"]],
 }))
