@@ -307,7 +307,8 @@ def simulate(
             inst = _Instance(comp, fmu_path, unzipped[comp.source], messages[comp.name])
             instances[comp.name] = inst
             try:
-                inst.slave.instantiate(callbacks=callbacks, loggingOn=False)
+                # pythonfmu forwards log messages (errors included) only with logging on
+                inst.slave.instantiate(callbacks=callbacks, loggingOn=True)
                 inst.instantiated = True
                 inst.slave.setupExperiment(startTime=0.0, stopTime=stop_time)
             except Exception as exc:
