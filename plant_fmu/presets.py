@@ -1,0 +1,156 @@
+"""Named sets of model errors (true plant vs nominal robot) and the search that produced them.
+
+``"none"``
+    The true plant equals the nominal robot.
+``"table2"``
+    Anchor position errors of a few tenths of a millimetre (see ``_TABLE2_ANCHOR``) plus cable
+    zero offsets. The zero offsets are the ones a calibration of the real robot at r0 leaves: they
+    cancel the anchor errors' length error at r0 (e_zero = l_nom(r0) - l_true(r0)), plus a
+    uniform residual ``_TABLE2_ZERO_SHIFT`` that brings the mean IK force at r0 to Table 2's
+    17.32 N. The anchor errors were found by :func:`fit_table2` (least squares on Table 2's IK
+    row: mean force and p at r0, r1, r2, with a small-norm regularization on the anchor errors)
+    and rounded to 1 um. ASSUMPTION: the paper gives no error values; these are one plausible
+    error set that reproduces the drift of Table 2. Static IK results: run
+    ``python -m plant_fmu.presets``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from cdpr.kinematics import inverse_kinematics
+from cdpr.robot import Robot
+
+from .errors import PlantParameterError
+from .params import ModelErrors
+from .statics import calibration, ik_static_forces
+
+__all__ = ["PRESETS", "preset_errors", "fit_table2", "table2_report", "TABLE2_IK"]
+
+R0 = np.array([0.0, 0.0, 0.0])
+R1 = np.array([0.18, 0.14, 0.10])
+R2 = np.array([0.18, 0.0, 0.0])
+
+# Table 2 of the paper, IK rows: position -> (mean force N, p)
+TABLE2_IK = {"r0": (17.32, 1.0), "r1": (12.66, 15.37), "r2": (28.68, 27.48)}
+
+# Found by ``python -m plant_fmu.presets --fit`` (fit_table2(ipanema_mini()), reg 0.3, seed 0),
+# rounded to 1 um. Anchor errors in m, one row per cable (largest component 0.97 mm).
+_TABLE2_ANCHOR = np.array(
+    [
+        [0.000302, -0.000425, 0.000895],
+        [0.000010, 0.000235, -0.000190],
+        [0.000776, -0.000504, -0.000872],
+        [-0.000330, 0.000249, 0.000121],
+        [0.000507, -0.000499, -0.000967],
+        [-0.000168, 0.000061, 0.000089],
+        [0.000467, -0.000257, 0.000719],
+        [-0.000095, 0.000333, -0.000125],
+    ]
+)
+# Uniform residual of the zero offsets after the calibration at r0, m (-13 um).
+_TABLE2_ZERO_SHIFT = -13e-6
+
+
+def _zero_offsets_for(robot: Robot, anchor: np.ndarray, shift: float, model: str) -> np.ndarray:
+    """Zero offsets that a calibration at r0 leaves: l_nom(r0) - l_true(r0) + shift."""
+    true = robot.with_(a=robot.a + anchor)
+    x0 = np.zeros(6)
+    return inverse_kinematics(robot, x0, model).l - inverse_kinematics(true, x0, model).l + shift
+
+
+def _table2(robot: Robot) -> ModelErrors:
+    if robot.m != 8:
+        raise PlantParameterError(
+            f"model error preset 'table2' is defined for the 8-cable IPAnema Mini, got m = "
+            f"{robot.m}"
+        )
+    anchor = _TABLE2_ANCHOR.copy()
+    zero = _zero_offsets_for(robot, anchor, _TABLE2_ZERO_SHIFT, "pulley")
+    return ModelErrors(anchor=anchor, zero_offset=zero, name="table2")
+
+
+PRESETS: dict[str, Callable[[Robot], ModelErrors]] = {
+    "none": lambda robot: ModelErrors(name="none"),
+    "table2": _table2,
+}
+
+
+def preset_errors(name: str, robot: Robot) -> ModelErrors:
+    """The ModelErrors of preset ``name`` for ``robot``; PlantParameterError if unknown."""
+    if name not in PRESETS:
+        raise PlantParameterError(
+            f"unknown model error preset {name!r}; known: {', '.join(sorted(PRESETS))}"
+        )
+    return PRESETS[name](robot)
+
+
+def table2_report(robot: Robot, errors: ModelErrors, model: str = "pulley") -> dict[str, tuple]:
+    """{position: (mean force, p, forces)} of the static IK controller at r0, r1, r2."""
+    cal = calibration(robot, model)
+    out = {}
+    for name, r in (("r0", R0), ("r1", R1), ("r2", R2)):
+        s = ik_static_forces(robot, errors, r, model, calib=cal)
+        out[name] = (s.mean, s.p, s.f)
+    return out
+
+
+def fit_table2(
+    robot: Robot, reg: float = 0.3, seed: int = 0, model: str = "pulley"
+) -> tuple[np.ndarray, float]:
+    """Search anchor errors (m, 3) and a uniform zero shift reproducing Table 2's IK row.
+
+    Residuals: (mean_k - target) / 0.05 N and (p_k - target) / 0.25 for k = r0, r1, r2, and
+    reg * anchor / 1 mm (keeps the errors small). Started from a seeded random 0.1 mm error.
+    Returns (anchor, shift).
+    """
+    from scipy.optimize import least_squares
+
+    cal = calibration(robot, model)
+    m = robot.m
+
+    def unpack(p: np.ndarray) -> tuple[np.ndarray, float]:
+        return p[: 3 * m].reshape(m, 3) * 1e-3, p[-1] * 1e-3
+
+    def resid(p: np.ndarray) -> np.ndarray:
+        anchor, shift = unpack(p)
+        err = ModelErrors(anchor=anchor, zero_offset=_zero_offsets_for(robot, anchor, shift, model))
+        out = []
+        for name, r in (("r0", R0), ("r1", R1), ("r2", R2)):
+            try:
+                s = ik_static_forces(robot, err, r, model, calib=cal)
+                mean, pv = s.mean, s.p
+            except Exception:  # noqa: BLE001 - a failed equilibrium is just a bad candidate
+                mean, pv = 0.0, 100.0
+            tm, tp = TABLE2_IK[name]
+            out += [(mean - tm) / 0.05, (pv - tp) / 0.25]
+        return np.concatenate([out, reg * p[:-1]])
+
+    rng = np.random.default_rng(seed)
+    p0 = np.concatenate([rng.normal(0.0, 0.1, 3 * m), [0.0]])
+    sol = least_squares(resid, p0, diff_step=1e-4, max_nfev=400)
+    anchor, shift = unpack(sol.x)
+    return np.round(anchor, 6), round(shift, 6)
+
+
+if __name__ == "__main__":  # pragma: no cover - report tool
+    import sys
+
+    from cdpr import ipanema_mini
+
+    rob = ipanema_mini()
+    if "--fit" in sys.argv:
+        a, sh = fit_table2(rob)
+        np.set_printoptions(precision=6, suppress=True)
+        print("anchor =", repr(a))
+        print("shift =", sh)
+        err = ModelErrors(anchor=a, zero_offset=_zero_offsets_for(rob, a, sh, "pulley"))
+    else:
+        err = preset_errors("table2", rob)
+    for k, (mean, pv, f) in table2_report(rob, err).items():
+        tm, tp = TABLE2_IK[k]
+        print(
+            f"{k}: mean {mean:6.2f} N (paper {tm}), p {pv:6.2f} (paper {tp}), f = {np.round(f, 2)}"
+        )

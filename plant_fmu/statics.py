@@ -1,0 +1,186 @@
+"""Statics of the true plant: drive calibration, static equilibrium, static IK forces (Table 2).
+
+Cable law at rest (Eq. 7 with zero rates, unilateral): f_i = max(0, k_c (l_i / L0_i - 1)) with
+L0_i = r_w theta_i the unstrained length. In static equilibrium the drive's integral action
+makes theta exactly the drive's target, so for a command l_cmd
+
+    L0 = l_cmd + delta_cal + e_zero                                         (calibration map)
+
+with delta_cal from :func:`calibration` and e_zero the cable-length zero offsets (model errors).
+The platform then rests at the pose x where A^T(x) f(x) + g(x) + w_ext = 0 (Eq. 3).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from cdpr.kinematics import Kinematics, inverse_kinematics
+from cdpr.pose import angular_velocity_matrix, rotation_matrix
+from cdpr.robot import Robot
+
+from .errors import PlantParameterError, PlantStateError
+from .params import ModelErrors
+
+__all__ = [
+    "Calibration",
+    "calibration",
+    "static_forces",
+    "static_equilibrium",
+    "IKStatics",
+    "ik_static_forces",
+    "violation_p",
+    "stiffness_matrix",
+]
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """Drive calibration at the calibration pose x_cal (origin, R = I) of the NOMINAL robot.
+
+    f_cal : (m,) pretension the controller is calibrated for, the feasible distribution nearest
+        to f_ref 1: f_cal = f_ref 1 - A^{T+} (A^T f_ref 1 + g)  (Eq. 5 with the nullspace part
+        nearest to f_ref 1), N.
+    l_cal : (m,) nominal cable lengths at x_cal, m.
+    delta : (m,) calibration offset, m: the drive's unstrained length for a command l is
+        l + delta; delta = l_cal / (1 + f_cal / k_c) - l_cal, so that Eq. 7 at rest gives f_cal.
+    """
+
+    f_cal: np.ndarray
+    l_cal: np.ndarray
+    delta: np.ndarray
+    x_cal: np.ndarray
+
+
+def calibration(robot: Robot, model: str = "pulley") -> Calibration:
+    """Calibration offsets of the drives (see :class:`Calibration`). Raises PlantParameterError
+    if f_cal violates the force limits f_min <= f_cal <= f_max (Eq. 4)."""
+    x_cal = np.zeros(6)
+    kin = inverse_kinematics(robot, x_cal, model)
+    g = robot.gravity_wrench(np.eye(3))
+    ones = np.full(robot.m, robot.f_ref)
+    f_cal = ones - np.linalg.pinv(kin.AT) @ (kin.AT @ ones + g)
+    if np.any(f_cal < robot.f_min) or np.any(f_cal > robot.f_max):
+        raise PlantParameterError(
+            f"calibration pretension f_cal = {np.round(f_cal, 3)} N violates the force limits "
+            f"[{robot.f_min}, {robot.f_max}] N at the calibration pose"
+        )
+    delta = kin.l / (1.0 + f_cal / robot.k_c) - kin.l
+    return Calibration(f_cal=f_cal, l_cal=kin.l, delta=delta, x_cal=x_cal)
+
+
+def static_forces(
+    robot: Robot, x: np.ndarray, L0: np.ndarray, model: str = "pulley"
+) -> tuple[np.ndarray, Kinematics]:
+    """Cable forces at rest, f = max(0, k_c (l / L0 - 1)) (Eq. 7, zero rates), and kinematics."""
+    kin = inverse_kinematics(robot, x, model)
+    return np.maximum(robot.k_c * (kin.l / L0 - 1.0), 0.0), kin
+
+
+def _wrench_residual(
+    robot: Robot,
+    x: np.ndarray,
+    L0: np.ndarray,
+    model: str,
+    extra_mass: float,
+    extra_offset: np.ndarray,
+    w_ext: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, Kinematics]:
+    f, kin = static_forces(robot, x, L0, model)
+    R = rotation_matrix(x[3:])
+    g = robot.gravity_wrench(R, extra_mass, extra_offset)
+    return kin.AT @ f + g + w_ext, f, kin
+
+
+def static_equilibrium(
+    robot: Robot,
+    L0: np.ndarray,
+    x_guess: np.ndarray | None = None,
+    model: str = "pulley",
+    *,
+    extra_mass: float = 0.0,
+    extra_offset: np.ndarray | None = None,
+    w_ext: np.ndarray | None = None,
+    tol: float = 1e-11,
+    max_iter: int = 60,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Pose x (r, Cardan phi) and forces f with A^T f + g + w_ext = 0 (Eq. 3) for unstrained
+    lengths L0 of the (true) robot. Newton's method with the elastic stiffness
+    dR/dx ~ -A^T diag(k_c / L0) A diag(I, E(phi)) (taut cables; the geometric part f du/dx, about
+    f / l ~ 20 N/m against k_c / l ~ 36 kN/m, is left out, which only slows convergence).
+    Raises PlantStateError if it does not converge to ``tol`` N."""
+    x = np.zeros(6) if x_guess is None else np.array(x_guess, dtype=float)
+    off = np.zeros(3) if extra_offset is None else np.asarray(extra_offset, float)
+    we = np.zeros(6) if w_ext is None else np.asarray(w_ext, float)
+    res = np.inf
+    for _ in range(max_iter):
+        res_v, f, kin = _wrench_residual(robot, x, L0, model, extra_mass, off, we)
+        res = float(np.max(np.abs(res_v)))
+        if res < tol:
+            return x, f
+        taut = f > 0.0
+        if np.count_nonzero(taut) < 6:
+            raise PlantStateError(
+                f"static equilibrium: only {np.count_nonzero(taut)} cables taut at x = {x}"
+            )
+        kl = np.where(taut, robot.k_c / L0, 0.0)
+        A = kin.AT.T
+        Jl = -A.copy()
+        Jl[:, 3:] = -A[:, 3:] @ angular_velocity_matrix(x[3:])
+        K = (kin.AT * kl) @ Jl  # d(A^T f)/dx, elastic part
+        try:
+            x = x - np.linalg.solve(K, res_v)
+        except np.linalg.LinAlgError:
+            raise PlantStateError(f"static equilibrium: singular stiffness at x = {x}") from None
+    raise PlantStateError(
+        f"static equilibrium did not converge (residual {res:.3g} N after {max_iter} iterations)"
+    )
+
+
+def violation_p(f: np.ndarray, f_min: float, f_max: float, p_scale: float = 2.0) -> float:
+    """p = 1 + p_scale max(0, max(f - f_max), max(f_min - f)) (Eq. 12)."""
+    return 1.0 + p_scale * max(0.0, float(np.max(f - f_max)), float(np.max(f_min - f)))
+
+
+def stiffness_matrix(robot: Robot, x: np.ndarray, L0: np.ndarray, model: str = "pulley"):
+    """Elastic Cartesian stiffness K = A^T diag(k_c / L0) A (6 x 6, taut cables, about the platform
+    origin, in [v; omega] coordinates), N/m, N, N m/rad. The drives are statically rigid (their
+    PI velocity loop integrates any position error away), so they add no compliance."""
+    f, kin = static_forces(robot, x, L0, model)
+    kl = np.where(f > 0.0, robot.k_c / L0, 0.0)
+    return (kin.AT * kl) @ kin.AT.T
+
+
+@dataclass(frozen=True)
+class IKStatics:
+    """Static result of the plain IK controller at a commanded pose (see ik_static_forces)."""
+
+    x_cmd: np.ndarray
+    x: np.ndarray
+    f: np.ndarray
+    mean: float
+    p: float
+
+
+def ik_static_forces(
+    robot: Robot,
+    errors: ModelErrors | None,
+    x_cmd: np.ndarray,
+    model: str = "pulley",
+    *,
+    extra_mass: float = 0.0,
+    calib: Calibration | None = None,
+) -> IKStatics:
+    """Static cable forces of the true plant when the IK controller commands the nominal lengths
+    l(x_cmd): L0 = l_nom(x_cmd) + delta_cal + e_zero, then the true equilibrium (Eq. 3)."""
+    errors = errors or ModelErrors()
+    true = errors.true_robot(robot)
+    _, dz = errors.arrays(robot.m)
+    calib = calib or calibration(robot, model)
+    x_cmd = np.asarray(x_cmd, dtype=float)
+    if x_cmd.shape == (3,):
+        x_cmd = np.concatenate([x_cmd, np.zeros(3)])
+    L0 = inverse_kinematics(robot, x_cmd, model).l + calib.delta + dz
+    x, f = static_equilibrium(true, L0, x_cmd, model, extra_mass=extra_mass)
+    return IKStatics(x_cmd, x, f, float(np.mean(f)), violation_p(f, robot.f_min, robot.f_max))
