@@ -1,0 +1,118 @@
+"""The HIL interface of an FMU, read from its ``modelDescription.xml`` with fmpy.
+
+Both sides of the protocol derive the interface the same way: the FMU's inputs and outputs of
+type Real, Integer, Boolean (Enumeration counts as Integer) in model-description order. The socket
+FMU also mirrors the parameters (forwarded in the handshake). String inputs or outputs cannot be
+carried as float64 and are refused.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+from typing import Any
+
+from fmpy import read_model_description
+
+from .protocol import Interface, InterfaceVariable
+from .socket_fmu_slave import EXTRA_OUTPUTS, EXTRA_PARAMETERS
+
+__all__ = ["InterfaceError", "describe_fmu", "fmu_interface"]
+
+MIRRORED_CAUSALITIES = ("parameter", "input", "output")
+
+
+class InterfaceError(ValueError):
+    """The FMU's variables cannot be carried by the protocol (or clash with the extras)."""
+
+
+def _kind(v: Any) -> str:
+    return "Integer" if v.type == "Enumeration" else v.type
+
+
+def _start(v: Any, kind: str) -> Any:
+    if v.start is None:
+        return None
+    if kind == "Real":
+        return float(v.start)
+    if kind == "Integer":
+        return int(v.start)
+    if kind == "Boolean":
+        return str(v.start).strip().lower() in ("true", "1")
+    return str(v.start)
+
+
+def describe_fmu(fmu: str | Path) -> dict[str, Any]:
+    """The interface description bundled into a socket FMU (``hil_interface.json``).
+
+    ``variables``: the mirrored parameters, inputs and outputs in model-description order with
+    name, type, causality, variability, initial, unit, start and description; ``interface_text``
+    and ``interface_hash`` (hex): the canonical wire interface (inputs, outputs) and its SHA-256.
+    """
+    fmu = Path(fmu)
+    md = read_model_description(str(fmu), validate=False)
+    if md.coSimulation is None:
+        raise InterfaceError(f"{fmu.name} is not a co-simulation FMU")
+    reserved = set(EXTRA_PARAMETERS) | set(EXTRA_OUTPUTS)
+    variables = []
+    for v in md.modelVariables:
+        if v.causality not in MIRRORED_CAUSALITIES:
+            continue
+        if v.name in reserved:
+            raise InterfaceError(
+                f"{fmu.name} has a variable named {v.name!r}, which the socket FMU reserves for "
+                f"itself ({', '.join(sorted(reserved))})"
+            )
+        kind = _kind(v)
+        if kind == "String" and v.causality != "parameter":
+            raise InterfaceError(
+                f"{fmu.name}: String {v.causality} {v.name!r} cannot be exchanged per step "
+                "(the protocol carries float64 values only)"
+            )
+        unit = getattr(v, "unit", None) or (
+            v.declaredType.unit if getattr(v, "declaredType", None) is not None else None
+        )
+        if unit is not None and " " in unit:
+            raise InterfaceError(f"{fmu.name}: unit {unit!r} of {v.name} contains a space")
+        if " " in v.name:
+            raise InterfaceError(f"{fmu.name}: variable name {v.name!r} contains a space")
+        initial = v.initial
+        if v.causality == "input":
+            initial = None
+        variables.append(
+            {
+                "name": v.name,
+                "type": kind,
+                "causality": v.causality,
+                "variability": v.variability
+                or ("continuous" if kind == "Real" and v.causality != "parameter" else None)
+                or ("fixed" if v.causality == "parameter" else "discrete"),
+                "initial": initial,
+                "unit": unit if kind == "Real" else None,
+                "start": _start(v, kind),
+                "description": v.description,
+            }
+        )
+    iface = Interface.from_variables(
+        [
+            InterfaceVariable(v["causality"], v["type"], v["name"], v["unit"])
+            for v in variables
+            if v["causality"] in ("input", "output")
+        ]
+    )
+    return {
+        "format": "cdpr-hil-socket-description 1",
+        "model_name": md.modelName,
+        "model_identifier": md.coSimulation.modelIdentifier,
+        "guid": md.guid,
+        "source_sha256": hashlib.sha256(fmu.read_bytes()).hexdigest(),
+        "variables": variables,
+        "interface_text": iface.text,
+        "interface_hash": iface.hash.hex(),
+    }
+
+
+def fmu_interface(fmu: str | Path) -> Interface:
+    """The wire interface (inputs, outputs in order) of ``fmu``."""
+    desc = describe_fmu(fmu)
+    return Interface.from_text(desc["interface_text"])
