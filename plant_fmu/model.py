@@ -195,6 +195,7 @@ class CdprPlant:
         zax = np.all(ew[:, :2] == 0.0)
         self._zaxis = ew[:, 2].copy() if zax else None
         self._zneg = -ew[:, 2].copy()
+        self._kp = self.drive.kp
         self._i1 = np.array([1, 2, 0])  # cross product (R b) x u, rows y z x / z x y
         self._i2 = np.array([2, 0, 1])
         self._k = true.k_c
@@ -561,31 +562,48 @@ class CdprPlant:
         Einv = np.array(
             [[1.0, -sb * -sa / cb, -sb * ca / cb], [0.0, ca, sa], [0.0, -sa / cb, ca / cb]]
         )
-        return (a, AT, M0, Sinv, E, Einv, c1, c2, a / Jw, invW, gW, Q, rho, Keff, kL, cth, zc)
+        ATE = AT.copy()
+        ATE[3:] = E.T @ AT[3:]  # A [b_r; E b_phi] = [b_r; b_phi] @ ATE
+        aJi = (a / Jw) * invW
+        return (
+            a,
+            AT,
+            ATE,
+            Sinv @ M0,
+            a * (Sinv @ AT),
+            a * Einv,
+            aJi * c1,
+            aJi * c2,
+            invW,
+            gW,
+            -rho * Q,
+            -rho * kL,
+            -rho * cth,
+            Keff,
+            zc,
+        )
 
     def _solve(self, b: np.ndarray, P: tuple) -> np.ndarray:
         """k with (I - a W) k = b (elimination of the module docstring)."""
-        a, AT, M0, Sinv, E, Einv, c1, c2, aJ, invW, gW, Q, rho, Keff, kL, cth, zc = P
+        a, AT, ATE, SM, SA, aEinv, cb1, cb2, invW, gW, nrQ, nrkL, nrcth, Keff, zc = P
         m = self.m
         bth = b[12 : 12 + m]
         bthd = b[12 + m : 12 + 2 * m]
         bz = b[12 + 2 * m :]
-        Pb = np.empty(6)
-        Pb[:3] = b[0:3]
-        Pb[3:] = E @ b[3:6]
-        beta = (bthd + aJ * (c1 * bth + c2 * bz)) * invW
-        Fb = rho * (-(kL * (Pb @ AT)) - cth * bth - Q * beta)
-        kvw = Sinv @ (M0 @ b[6:12] + a * (AT @ Fb))
-        F = Fb - Keff * (kvw @ AT)
+        beta = bthd * invW + cb1 * bth + cb2 * bz
+        Fb = nrkL * (b[0:6] @ ATE) + nrcth * bth + nrQ * beta
+        kvw = SM @ b[6:12] + SA @ Fb
         k = np.empty(self.n_y)
-        kthd = beta + gW * F
-        kth = bth + a * kthd
+        kthd = k[12 + m : 12 + 2 * m]
+        np.multiply(gW, Fb - Keff * (kvw @ AT), out=kthd)
+        kthd += beta
+        kth = k[12 : 12 + m]
+        np.multiply(a, kthd, out=kth)
+        kth += bth
         k[0:3] = b[0:3] + a * kvw[:3]
-        k[3:6] = b[3:6] + a * (Einv @ kvw[3:])
+        k[3:6] = b[3:6] + aEinv @ kvw[3:]
         k[6:12] = kvw
-        k[12 : 12 + m] = kth
-        k[12 + m : 12 + 2 * m] = kthd
-        k[12 + 2 * m :] = bz - zc * (self.drive.kp * kth + kthd)
+        k[12 + 2 * m :] = bz - zc * (self._kp * kth + kthd)
         return k
 
     def _grading(self, n: int) -> list[float]:
