@@ -189,7 +189,54 @@ def _parser() -> argparse.ArgumentParser:
     bl.add_argument("--out", default="build/fmus", metavar="DIR")
     bl.add_argument("--json", action="store_true", help="print one JSON object")
     bl.set_defaults(func=_cmd_build)
+    _add_tune_command(sub)
     return p
+
+
+def _add_tune_command(sub: Any) -> None:
+    """``cdpr-fcn tune``: the PID tuning procedure of Section 3.4 (see sims/tuning.py)."""
+
+    def _cmd_tune(args: argparse.Namespace) -> int:
+        from sims.tuning import cli_run, cli_text
+
+        _emit(cli_run(args, log=lambda m: print(m, file=sys.stderr)), args.json, cli_text)
+        return 0
+
+    t = sub.add_parser(
+        "tune",
+        help="tune the FCN's PID from a P-only step experiment (Section 3.4, Eqs. 15-18)",
+        description="Step f_ref with a P-only controller (co-simulation, or a recorded CSV), fit "
+        "M(s) (2nd/3rd order with dead time), G = M / (K_p (1 - M)) (Eq. 16), and the PID with "
+        "gain crossover w_gc and phase margin phi_m (Eqs. 17, 18); the free parameter is fixed "
+        "by K_i (default 14.3), K_d, a gain margin or a phase crossover. Margins with "
+        "python-control.",
+    )
+    t.add_argument(
+        "--from-csv",
+        metavar="FILE",
+        help="recorded step: columns time, f_ref, f_mean (or the master's quoted names "
+        '"time","Controller.f_ref","Controller.f_mean"); needs --k-p-step',
+    )
+    t.add_argument("--k-p-step", type=float, metavar="KP", help="K_p of the step experiment")
+    t.add_argument("--w-gc", type=float, default=17.6, help="gain crossover (rad/s)")
+    t.add_argument("--phi-m", type=float, default=80.0, help="phase margin (deg)")
+    free = t.add_mutually_exclusive_group()
+    free.add_argument("--k-i", type=float, help="integral gain (default 14.3, the paper's)")
+    free.add_argument("--k-d", type=float, help="derivative gain instead of K_i")
+    free.add_argument("--gain-margin-db", type=float, metavar="X", help="wanted gain margin (dB)")
+    free.add_argument("--w-pc", type=float, metavar="X", help="wanted phase crossover (rad/s)")
+    t.add_argument("--order", choices=("auto", "2", "3"), default="auto", help="model order")
+    t.add_argument("--fmu-dir", default="build/fmus", metavar="DIR", help="built FMUs")
+    t.add_argument("--f-ref0", type=float, default=15.0, help="f_ref before the step (N)")
+    t.add_argument("--f-ref1", type=float, default=20.0, help="f_ref after the step (N)")
+    t.add_argument("--t-step", type=float, default=1.0, help="time of the step (s)")
+    t.add_argument("--t-end", type=float, default=3.0, help="end of the experiment (s)")
+    t.add_argument(
+        "--position", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("X", "Y", "Z")
+    )
+    t.add_argument("--plot", metavar="FILE.png", help="step fit and Bode plot of H = R G")
+    t.add_argument("--json", action="store_true", help="print one JSON object")
+    t.set_defaults(func=_cmd_tune)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,0 +1,1147 @@
+r"""The FCN's PID tuning procedure of Section 3.4 (Eqs. 15-18) as a tool: ``cdpr-fcn tune``.
+
+The procedure, as in the paper:
+
+1. **Step experiment.** With the controller reduced to a proportional term, ``R(s) = K_p``
+   (``K_i = K_d = 0``; ``K_p`` large enough that the mean force oscillates a few times), step the
+   force level ``f_ref`` and record the mean cable force ``f_bar`` (Eq. 20). The data come from
+   the co-simulation (:func:`run_step_experiment`) or from a CSV recorded on a real robot
+   (:func:`read_step_csv`).
+2. **Identification.** Fit a low-order linear model ``M(s)`` from ``f_ref`` to ``f_bar``
+   (:func:`fit_step_model`)::
+
+       order 2:  M(s) = K w^2 e^{-sT} / (s^2 + 2 zeta w s + w^2)
+       order 3:  M(s) = K w^2 p e^{-sT} / ((s^2 + 2 zeta w s + w^2) (s + p))
+
+   and compute the plant seen by the PID from Eq. 16, ``M = R G / (1 + R G)`` with ``R = K_p``::
+
+       G(s) = M(s) / (K_p (1 - M(s))).
+
+3. **Design** (:func:`design_pid`). For the wanted gain crossover ``w_gc`` and phase margin
+   ``phi_m`` the open loop ``H = R G`` must satisfy ``H(j w_gc) = -e^{j phi_m}`` (|H| = 1 and
+   arg H = -180 deg + phi_m), i.e. the controller's value at ``w_gc`` is
+
+       R(j w_gc) = -e^{j phi_m} / G(j w_gc),
+
+   and with ``R(jw) = K_p + j (K_d w - K_i / w)`` (Eq. 15 on the imaginary axis)::
+
+       Re{R(j w_gc)} = K_p                          (Eq. 17)
+       Im{R(j w_gc)} = K_d w_gc - K_i / w_gc        (Eq. 18)
+
+   One degree of freedom remains on the line of Eq. 18. It is fixed by a given ``K_i`` (the
+   paper's choice, ``K_i = 14.3``), a given ``K_d``, a wanted gain margin ``K_g`` (1-D root
+   search over ``K_i``), or a wanted phase crossover ``w_pc`` (closed form, see
+   :func:`design_pid`).
+4. **Check.** The margins of the designed open loop are computed with python-control
+   (``control.stability_margins``) on the identified model, see :func:`loop_margins`.
+
+Delay handling (explicit): the identified dead time ``T`` is kept exact wherever a frequency
+response is evaluated (``e^{-j w T}``: the design values ``G(j w_gc)`` and ``G(j w_pc)``, the
+cross-check of the margins). The margins that are *reported* are those python-control's
+polynomial method finds on the rational open loop ``H(s) = R(s) G_n(s)`` in which ``e^{-sT}``
+is replaced by a Pade approximation (``control.pade``) of order ``n``: the smallest ``n <= 20``
+whose phase error is below 1e-6 rad for every ``w <= w_max = min(pi / dt, 20 w_gc)``, widened
+to ``2 w_pc`` when the exact loop's phase crossover ``w_pc`` lies beyond ``w_max / 2`` (a Pade
+approximant is all-pass, so the magnitude is exact). They are cross-checked against the margins
+python-control finds on a frequency-response object (``control.frd``) of the exact-delay loop
+on a log grid from ``w_gc / 1000`` to ``pi / dt``; both sets are in the result, and a
+disagreement is reported as a warning.
+
+Assumptions (the paper's, and the tool's):
+
+* The closed loop from ``f_ref`` to ``f_bar`` at a fixed pose behaves like a linear
+  time-invariant SISO system that is a unity-feedback loop of ``R`` and ``G`` (Eq. 16). It is a
+  local model: identify it at the pose and force level the controller will work at.
+* The recording starts at rest: the system is in steady state with the first sample's ``f_ref``
+  (the fitted offset ``y0`` is the mean force there, ``K`` the gain of the deviations).
+* ``f_ref`` is sampled with a zero-order hold (it is set at the start of a cycle and held, as
+  the master and a PLC do), the mean force is compared at the sample instants. A recording with
+  a non-uniform time grid is resampled to its median step (``f_ref`` held, ``f_bar`` linearly
+  interpolated) before fitting.
+* The PID of Eq. 15 is continuous: ``R(s) = K_p + K_i / s + K_d s`` with an ideal derivative.
+  The FCN controller implements it at 1 ms (Euler integral, backward-difference derivative);
+  the identified ``M`` already contains the controller's sampling and I/O delay, but the extra
+  phase of the discrete derivative (about ``w dt / 2``) is not modelled.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import tempfile
+import warnings
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import control
+import numpy as np
+from scipy import optimize, signal
+
+__all__ = [
+    "PAPER",
+    "DEFAULT_K_I",
+    "TuningError",
+    "StepData",
+    "IdentifiedModel",
+    "Design",
+    "TIME_COLUMNS",
+    "F_REF_COLUMNS",
+    "F_MEAN_COLUMNS",
+    "read_step_csv",
+    "run_step_experiment",
+    "fit_step_model",
+    "pade_order_for",
+    "pid_tf",
+    "loop_margins",
+    "design_pid",
+    "tune",
+    "plot_tuning",
+]
+
+#: The paper's design (Section 4.1): inputs w_gc (rad/s), phi_m (deg), K_i and its results.
+PAPER: dict[str, float] = {
+    "K_p": 0.206,
+    "K_i": 14.3,
+    "K_d": 0.0063,
+    "gain_margin_db": 15.2,
+    "w_pc": 194.0,
+    "w_gc": 17.6,
+    "phi_m": 80.0,
+}
+DEFAULT_K_I = PAPER["K_i"]
+
+#: Accepted CSV header names (matched case-insensitively, quotes and blanks stripped). The
+#: first two styles are a recording ``time,f_ref,f_mean`` and the co-simulation master's CSV
+#: (:func:`sims.master.write_csv`: ``"time","Controller.f_ref","Controller.f_mean",...``).
+TIME_COLUMNS: tuple[str, ...] = ("time", "t", "time_s", "t_s")
+F_REF_COLUMNS: tuple[str, ...] = ("f_ref", "Controller.f_ref", "fref", "f_ref_n")
+F_MEAN_COLUMNS: tuple[str, ...] = (
+    "f_mean",
+    "Controller.f_mean",
+    "f_bar",
+    "fbar",
+    "mean_force",
+    "f_mean_n",
+)
+
+_PADE_TOL = 1e-6  # rad: largest Pade phase error accepted below w_max
+_PADE_MAX = 20
+_BIC_MARGIN = 10.0  # a higher order must lower the BIC by this much ("very strong" evidence)
+
+
+class TuningError(ValueError):
+    """Bad input data or an infeasible design; the message says what and why."""
+
+
+# --- step data ----------------------------------------------------------------------------------
+
+
+@dataclass
+class StepData:
+    """A step experiment: sample times (s), force level ``f_ref`` (N), mean force (N, Eq. 20).
+
+    ``source`` says where the data came from (file name or "co-simulation"), ``K_p`` is the
+    proportional gain of the experiment when known (the co-simulation sets it).
+    """
+
+    time: np.ndarray
+    f_ref: np.ndarray
+    f_mean: np.ndarray
+    source: str = ""
+    K_p: float | None = None
+
+    def __post_init__(self) -> None:
+        self.time = np.asarray(self.time, dtype=float).ravel()
+        self.f_ref = np.asarray(self.f_ref, dtype=float).ravel()
+        self.f_mean = np.asarray(self.f_mean, dtype=float).ravel()
+        n = self.time.size
+        if self.f_ref.size != n or self.f_mean.size != n:
+            raise TuningError(
+                f"time, f_ref and f_mean must have the same length, got {n}, "
+                f"{self.f_ref.size}, {self.f_mean.size}"
+            )
+        if n < 20:
+            raise TuningError(f"a step experiment needs at least 20 samples, got {n}")
+        for name in ("time", "f_ref", "f_mean"):
+            if not np.all(np.isfinite(getattr(self, name))):
+                raise TuningError(f"{name} contains non-finite values ({self.source})")
+        if np.any(np.diff(self.time) <= 0.0):
+            raise TuningError(f"time must be strictly increasing ({self.source})")
+
+    @property
+    def step_index(self) -> int:
+        """Index of the first sample whose ``f_ref`` differs from the first one."""
+        changed = np.flatnonzero(np.abs(self.f_ref - self.f_ref[0]) > 1e-12 * _scale(self.f_ref))
+        if changed.size == 0:
+            raise TuningError(f"f_ref never changes: no step in the data ({self.source})")
+        return int(changed[0])
+
+    def uniform(self) -> StepData:
+        """The data on a uniform grid (median step): ``f_ref`` held (ZOH), ``f_mean`` linear."""
+        dt = np.diff(self.time)
+        h = float(np.median(dt))
+        if np.max(np.abs(dt - h)) <= 1e-6 * h:
+            return self
+        n = int(math.floor((self.time[-1] - self.time[0]) / h + 1e-9)) + 1
+        t = self.time[0] + h * np.arange(n)
+        idx = np.searchsorted(self.time, t + 1e-9 * h, side="right") - 1
+        return StepData(
+            t, self.f_ref[idx], np.interp(t, self.time, self.f_mean), self.source, self.K_p
+        )
+
+
+def _scale(x: np.ndarray) -> float:
+    return max(1.0, float(np.max(np.abs(x))))
+
+
+def _norm(name: str) -> str:
+    return name.strip().strip('"').strip("'").strip().lower()
+
+
+def _find_column(header: list[str], wanted: tuple[str, ...], override: str | None) -> int | None:
+    names = [_norm(h) for h in header]
+    for cand in (override,) if override else wanted:
+        if _norm(cand) in names:
+            return names.index(_norm(cand))
+    return None
+
+
+def read_step_csv(
+    path: str | Path,
+    *,
+    time_column: str | None = None,
+    f_ref_column: str | None = None,
+    f_mean_column: str | None = None,
+) -> StepData:
+    """Read a step experiment from a CSV file with a header line.
+
+    Columns are found by name (case-insensitive, quotes stripped): time in
+    :data:`TIME_COLUMNS`, force level in :data:`F_REF_COLUMNS`, mean force in
+    :data:`F_MEAN_COLUMNS` - e.g. ``time,f_ref,f_mean`` from a robot, or the master's
+    ``"time","Controller.f_ref","Controller.f_mean",...``. Other columns are ignored. The
+    ``*_column`` arguments name a column explicitly instead. Delimiter: comma, semicolon or tab
+    (from the header line); lines starting with ``#`` are skipped. Units: s and N.
+
+    Raises :class:`TuningError` naming a missing column and the accepted names.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"step data file {path} not found")
+    with path.open(newline="", encoding="utf-8-sig") as fh:
+        lines = [ln for ln in fh if ln.strip() and not ln.lstrip().startswith("#")]
+    if not lines:
+        raise TuningError(f"{path} is empty")
+    delimiter = max((",", ";", "\t"), key=lines[0].count)
+    rows = list(csv.reader(lines, delimiter=delimiter))
+    header = rows[0]
+    cols = {}
+    for label, wanted, override in (
+        ("time", TIME_COLUMNS, time_column),
+        ("f_ref", F_REF_COLUMNS, f_ref_column),
+        ("f_mean", F_MEAN_COLUMNS, f_mean_column),
+    ):
+        idx = _find_column(header, wanted, override)
+        if idx is None:
+            accepted = repr(override) if override else ", ".join(repr(w) for w in wanted)
+            raise TuningError(
+                f"{path}: missing column {label!r} (accepted header names: {accepted}; "
+                f"found: {', '.join(repr(_norm(h)) for h in header)})"
+            )
+        cols[label] = idx
+    try:
+        data = np.array(
+            [[float(r[cols[k]]) for k in ("time", "f_ref", "f_mean")] for r in rows[1:]]
+        )
+    except (ValueError, IndexError) as exc:
+        raise TuningError(f"{path}: non-numeric or missing value in a data row ({exc})") from None
+    if data.size == 0:
+        raise TuningError(f"{path} has a header but no data rows")
+    return StepData(data[:, 0], data[:, 1], data[:, 2], source=str(path))
+
+
+def run_step_experiment(
+    K_p: float,
+    f_ref0: float = 15.0,
+    f_ref1: float = 20.0,
+    t_step: float = 1.0,
+    t_end: float = 3.0,
+    position: Sequence[float] = (0.0, 0.0, 0.0),
+    fmu_dir: str | Path = "build/fmus",
+    *,
+    system: Any = None,
+    step_size: float = 1e-3,
+    parameters: Mapping[str, Any] | None = None,
+    progress: bool | None = None,
+) -> StepData:
+    """The P-only step experiment of Section 3.4, run by :func:`sims.master.simulate`.
+
+    The closed loop ``Trajectory -> Controller <-> Plant`` (``system``: an .ssd path or a
+    :class:`sims.master.SystemSpec`, default :data:`sims.systems.FCN_LOOP_SSD`) runs with
+    ``Controller.K_p = K_p``, ``K_i = K_d = 0`` (``R(s) = K_p``), the platform at rest at
+    ``position`` (m; orientation zero: ``Trajectory.x_start = x_goal``), and the external input
+    ``Controller.f_ref(t) = f_ref0`` for ``t < t_step``, ``f_ref1`` after. ``t_step`` must leave
+    the loop time to settle after the start. ``parameters`` adds or overrides master parameters
+    (e.g. the plant's). Returns the recorded ``time``, ``Controller.f_ref`` and
+    ``Controller.f_mean`` (Eq. 20) at every communication point. If the shipped .ssd file does
+    not exist, the system generated by :func:`sims.systems.fcn_loop_ssd` is used (the same).
+
+    Raises FileNotFoundError (telling to run ``cdpr-fcn build``) if an FMU is missing.
+    """
+    from sims import master, systems
+
+    fmu_dir = Path(fmu_dir)
+    if isinstance(system, master.SystemSpec):
+        spec = system
+    elif system is not None or systems.FCN_LOOP_SSD.is_file():
+        spec = master.read_ssd(system or systems.FCN_LOOP_SSD)
+    else:  # the shipped .ssd is not there (yet): the generator's text is the same system
+        with tempfile.TemporaryDirectory() as tmp:
+            ssd = Path(tmp) / "CdprFcn.ssd"
+            ssd.write_text(systems.fcn_loop_ssd(), encoding="utf-8")
+            spec = master.read_ssd(ssd)
+    missing = [c.source for c in spec.components if not (fmu_dir / c.source).is_file()]
+    if missing:
+        raise FileNotFoundError(
+            f"FMU(s) {', '.join(missing)} not found in {fmu_dir}: run `cdpr-fcn build` first "
+            f"(or `cdpr-fcn build --out {fmu_dir}`)"
+        )
+    if not 0.0 < t_step < t_end:
+        raise TuningError(f"need 0 < t_step < t_end, got t_step = {t_step}, t_end = {t_end}")
+    pos = [float(v) for v in position]
+    if len(pos) != 3:
+        raise TuningError(f"position must have 3 coordinates (m), got {position!r}")
+    params: dict[str, Any] = {
+        "Controller.K_p": float(K_p),
+        "Controller.K_i": 0.0,
+        "Controller.K_d": 0.0,
+        "Trajectory.v_max": 1.0,  # any v_max > 0: the motion has zero length
+    }
+    for i, v in enumerate([*pos, 0.0, 0.0, 0.0], start=1):
+        params[f"Trajectory.x_start[{i}]"] = v
+        params[f"Trajectory.x_goal[{i}]"] = v
+    params.update(parameters or {})
+    f0, f1, ts = float(f_ref0), float(f_ref1), float(t_step)
+    stop = round(t_end / step_size) * step_size
+    try:
+        result = master.simulate(
+            spec,
+            fmu_dir,
+            stop,
+            step_size,
+            parameters=params,
+            inputs={"Controller.f_ref": lambda t: f0 if t < ts - 1e-12 else f1},
+            record=["Controller.f_ref", "Controller.f_mean"],
+            progress=progress,
+        )
+    except master.MasterError as exc:
+        raise TuningError(f"step experiment failed: {exc}") from None
+    return StepData(
+        result.time,
+        result["Controller.f_ref"],
+        result["Controller.f_mean"],
+        source="co-simulation",
+        K_p=float(K_p),
+    )
+
+
+# --- identification -----------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class IdentifiedModel:
+    r"""The identified closed loop ``M(s)`` (P-only, gain ``K_p_step``) and ``G(s)`` of Eq. 16.
+
+    ``M(s) = K w^2 e^{-sT} / (s^2 + 2 zeta w s + w^2)`` (order 2) or the same times
+    ``p / (s + p)`` (order 3); ``f_bar = y0 + M * (f_ref - f_ref[0])`` for data that start at
+    rest. ``G(s) = M / (K_p_step (1 - M))``.
+    """
+
+    order: int
+    K: float
+    w: float
+    zeta: float
+    T: float
+    p: float | None
+    y0: float
+    K_p_step: float
+    fit_r2: float = float("nan")
+    rmse: float = float("nan")
+    bic: float = float("nan")
+    n_samples: int = 0
+    dt: float = 1e-3
+    candidates: dict[int, dict[str, float]] = field(default_factory=dict)
+
+    def _rational_parts(self) -> tuple[np.ndarray, np.ndarray]:
+        """Numerator and denominator of ``M(s) e^{sT}`` (the delay-free part)."""
+        num = np.array([self.K * self.w**2])
+        den = np.array([1.0, 2.0 * self.zeta * self.w, self.w**2])
+        if self.order == 3:
+            num = num * self.p
+            den = np.polymul(den, [1.0, self.p])
+        return num, den
+
+    def M_response(self, w: np.ndarray | float) -> np.ndarray:
+        """``M(jw)`` with the exact delay ``e^{-jwT}``."""
+        s = 1j * np.asarray(w, dtype=float)
+        num, den = self._rational_parts()
+        return np.polyval(num, s) / np.polyval(den, s) * np.exp(-s * self.T)
+
+    def G_response(self, w: np.ndarray | float) -> np.ndarray:
+        """``G(jw) = M / (K_p (1 - M))`` (Eq. 16 solved for G) with the exact delay."""
+        m = self.M_response(w)
+        return m / (self.K_p_step * (1.0 - m))
+
+    def M_tf(self, pade_order: int) -> Any:
+        """``M(s)`` as a ``control.TransferFunction``, delay by a Pade approximant (order n)."""
+        num, den = self._rational_parts()
+        m = control.tf(num, den)
+        if self.T > 0.0 and pade_order > 0:
+            m = m * control.tf(*control.pade(self.T, pade_order))
+        return m
+
+    def G_tf(self, pade_order: int) -> Any:
+        """``G(s) = M / (K_p (1 - M))`` (Eq. 16) as a rational transfer function.
+
+        ``control.feedback(M, 1, sign=+1) = M / (1 - M)``; no pole-zero cancellation happens
+        (numerator ``K w^2 (p) P_num``, denominator ``den P_den - K w^2 (p) P_num``).
+        """
+        return control.feedback(self.M_tf(pade_order), 1, sign=1) / self.K_p_step
+
+    def simulate(self, time: np.ndarray, f_ref: np.ndarray) -> np.ndarray:
+        """The model's mean force on a uniform grid: ZOH input, exact (interpolated) delay."""
+        time = np.asarray(time, dtype=float)
+        return _model_response(
+            self.order,
+            self.y0,
+            self.K,
+            self.w,
+            self.zeta,
+            self.T,
+            self.p,
+            time,
+            np.asarray(f_ref, dtype=float) - float(f_ref[0]),
+        )
+
+    def as_dict(self) -> dict[str, Any]:
+        """Parameters and fit statistics, JSON-friendly."""
+        return {
+            "order": self.order,
+            "K": self.K,
+            "w": self.w,
+            "zeta": self.zeta,
+            "T": self.T,
+            "p": self.p,
+            "y0": self.y0,
+            "K_p_step": self.K_p_step,
+            "fit_r2": self.fit_r2,
+            "rmse": self.rmse,
+            "bic": self.bic,
+            "n_samples": self.n_samples,
+            "candidates": {str(k): v for k, v in self.candidates.items()},
+        }
+
+
+def _model_response(
+    order: int,
+    y0: float,
+    K: float,
+    w: float,
+    zeta: float,
+    T: float,
+    p: float | None,
+    time: np.ndarray,
+    du: np.ndarray,
+) -> np.ndarray:
+    """``y0 + M * du`` at the sample times: exact ZOH discretization of the delay-free part
+    (``scipy.signal.cont2discrete``, then ``lfilter`` from rest), then the dead time ``T`` as a
+    shift of the output, linearly interpolated between samples (continuous in ``T``)."""
+    dt = time[1] - time[0]
+    num = [K * w**2]
+    den = [1.0, 2.0 * zeta * w, w**2]
+    if order == 3:
+        num = [K * w**2 * p]
+        den = np.polymul(den, [1.0, p])
+    numd, dend, _ = signal.cont2discrete((num, den), dt, method="zoh")
+    y = signal.lfilter(np.ravel(numd), np.ravel(dend), du)
+    if T > 0.0:
+        y = np.interp(time - T, time, y, left=0.0)
+    return y0 + y
+
+
+def _initial_guesses(t: np.ndarray, u: np.ndarray, y: np.ndarray, k: int) -> list[np.ndarray]:
+    """Start values ``[y0, K, ln w, zeta, T]`` from the step's shape (overshoot, period)."""
+    du = u[-1] - u[0]
+    y0 = float(np.mean(y[max(0, k - max(5, k // 2)) : k])) if k > 0 else float(y[0])
+    tail = y[int(0.9 * len(y)) :]
+    yf = float(np.mean(tail))
+    K = (yf - y0) / du if du != 0.0 else 1.0
+    ts = t[k]
+    r = (y[k:] - y0) / (yf - y0) if yf != y0 else np.zeros(len(y) - k)
+    tr = t[k:] - ts
+    duration = t[-1] - ts
+    above = np.flatnonzero(r > 0.1)
+    t10 = float(tr[above[0]]) if above.size else 0.1 * duration
+    peaks, _ = signal.find_peaks(r, prominence=0.02)
+    peaks = [i for i in peaks if r[i] > 1.0]
+    guesses = []
+    if peaks:
+        os_ = min(max(r[peaks[0]] - 1.0, 1e-3), 0.99)
+        lo = math.log(os_)
+        zeta = -lo / math.sqrt(math.pi**2 + lo**2)
+        troughs, _ = signal.find_peaks(-r, prominence=0.02)
+        troughs = [i for i in troughs if i > peaks[0]]
+        if len(peaks) > 1:
+            wd = 2.0 * math.pi / (tr[peaks[1]] - tr[peaks[0]])
+        elif troughs:
+            wd = math.pi / (tr[troughs[0]] - tr[peaks[0]])
+        else:
+            wd = math.pi / max(tr[peaks[0]] - 0.5 * t10, 1e-3 * duration)
+        pairs = [(zeta, wd / math.sqrt(1.0 - zeta**2))]
+    else:
+        above63 = np.flatnonzero(r > 0.63)
+        t63 = float(tr[above63[0]]) if above63.size else 0.5 * duration
+        pairs = [(0.8, 2.0 / max(t63, 1e-6)), (1.5, 3.0 / max(t63, 1e-6))]
+    for zeta, w in pairs:
+        for frac in (0.0, 0.5, 0.8):
+            guesses.append(np.array([y0, K, math.log(w), zeta, frac * t10]))
+    return guesses
+
+
+def fit_step_model(
+    data: StepData,
+    K_p_step: float | None = None,
+    *,
+    order: int | str = "auto",
+    max_delay: float | None = None,
+) -> IdentifiedModel:
+    r"""Fit ``M(s)`` (second or third order with dead time) to a step response.
+
+    Method: nonlinear least squares (``scipy.optimize.least_squares``, trust-region reflective,
+    multi-start from the step's overshoot and oscillation period) of the simulated response of
+    the model to the recorded ``f_ref`` (:meth:`IdentifiedModel.simulate`) against the recorded
+    mean force, over all samples. Parameters ``y0, K, ln w, zeta in [0.005, 5], T in [0, T_max],
+    (ln p)``; ``T_max = max_delay`` or half of the time after the step.
+
+    Order selection (``order="auto"``): both orders are fitted; the third order is taken only if
+    it lowers the Bayesian information criterion ``BIC = n ln(SSE/n) + k ln n`` by more than 10
+    (k = 5 or 6 parameters). Fit quality: ``fit_r2 = 1 - SSE / sum((y - mean(y))^2)``.
+
+    ``K_p_step``: the proportional gain of the experiment (needed for G, Eq. 16); default
+    ``data.K_p``.
+    """
+    kp = K_p_step if K_p_step is not None else data.K_p
+    if kp is None or not np.isfinite(kp) or kp <= 0.0:
+        raise TuningError(
+            "the step experiment's proportional gain K_p (> 0) is needed to compute G from "
+            f"Eq. 16; got {kp!r} (give --k-p-step)"
+        )
+    if order not in ("auto", 2, 3):
+        raise TuningError(f"order must be 2, 3 or 'auto', got {order!r}")
+    d = data.uniform()
+    t, u, y = d.time, d.f_ref, d.f_mean
+    k = d.step_index
+    du_in = u - u[0]
+    dt = float(t[1] - t[0])
+    n = y.size
+    t_max = max_delay if max_delay is not None else 0.5 * (t[-1] - t[k])
+    sst = float(np.sum((y - np.mean(y)) ** 2))
+    if sst <= 0.0:
+        raise TuningError("the mean force is constant: nothing to identify")
+    yscale = max(float(np.std(y)), 1e-12)
+    w_hi = math.log(math.pi / dt * 2.0)
+    w_lo = math.log(0.1 / (t[-1] - t[0]))
+
+    def resid(x: np.ndarray, ordr: int) -> np.ndarray:
+        p = math.exp(x[5]) if ordr == 3 else None
+        yy = _model_response(ordr, x[0], x[1], math.exp(x[2]), x[3], x[4], p, t, du_in)
+        return (yy - y) / yscale
+
+    lo2 = [-np.inf, -np.inf, w_lo, 0.005, 0.0]
+    hi2 = [np.inf, np.inf, w_hi, 5.0, t_max]
+
+    def run(x0: np.ndarray, ordr: int) -> optimize.OptimizeResult:
+        lo = lo2 + ([w_lo] if ordr == 3 else [])
+        hi = hi2 + ([w_hi] if ordr == 3 else [])
+        x0 = np.clip(x0, np.array(lo) + 1e-12, np.array(hi) - 1e-12)
+        return optimize.least_squares(
+            resid, x0, bounds=(lo, hi), args=(ordr,), x_scale="jac", method="trf", max_nfev=2000
+        )
+
+    fits: dict[int, optimize.OptimizeResult] = {}
+    best2 = min((run(g, 2) for g in _initial_guesses(t, u, y, k)), key=lambda r: r.cost)
+    fits[2] = best2
+    if order in ("auto", 3):
+        x2 = best2.x
+        starts = [
+            np.r_[x2[:4], x2[4] * f, x2[2] + math.log(m)] for m in (3.0, 10.0) for f in (1.0, 0.5)
+        ]
+        starts.append(np.r_[x2[:2], x2[2] + math.log(1.5), x2[3], 0.0, x2[2]])
+        fits[3] = min((run(g, 3) for g in starts), key=lambda r: r.cost)
+
+    stats: dict[int, dict[str, float]] = {}
+    for ordr, fr in fits.items():
+        sse = float(np.sum((fr.fun * yscale) ** 2))
+        kpar = 5 if ordr == 2 else 6
+        stats[ordr] = {
+            "sse": sse,
+            "fit_r2": 1.0 - sse / sst,
+            "bic": n * math.log(max(sse, 1e-300) / n) + kpar * math.log(n),
+        }
+    if order == "auto":
+        chosen = 3 if 3 in stats and stats[3]["bic"] < stats[2]["bic"] - _BIC_MARGIN else 2
+    else:
+        chosen = int(order)
+    x = fits[chosen].x
+    return IdentifiedModel(
+        order=chosen,
+        K=float(x[1]),
+        w=math.exp(x[2]),
+        zeta=float(x[3]),
+        T=float(x[4]),
+        p=math.exp(x[5]) if chosen == 3 else None,
+        y0=float(x[0]),
+        K_p_step=float(kp),
+        fit_r2=stats[chosen]["fit_r2"],
+        rmse=math.sqrt(stats[chosen]["sse"] / n),
+        bic=stats[chosen]["bic"],
+        n_samples=n,
+        dt=dt,
+        candidates=stats,
+    )
+
+
+# --- design -------------------------------------------------------------------------------------
+
+
+def pade_order_for(T: float, w_max: float, tol: float = _PADE_TOL) -> tuple[int, float]:
+    """Smallest Pade order n <= 20 whose phase error ``|arg(P_n(jw) e^{jwT})|`` stays below
+    ``tol`` rad for all ``w <= w_max``; returns ``(n, largest error below w_max)`` (``(0, 0)``
+    for ``T = 0``). If 20 is not enough, returns 20 and its (larger) error."""
+    if T <= 0.0:
+        return 0, 0.0
+    s = 1j * np.linspace(0.0, w_max, 400)[1:]
+    err = math.inf
+    for n in range(1, _PADE_MAX + 1):
+        num, den = control.pade(T, n)
+        err = float(
+            np.max(np.abs(np.angle(np.polyval(num, s) / np.polyval(den, s) * np.exp(s * T))))
+        )
+        if err <= tol:
+            return n, err
+    return _PADE_MAX, err
+
+
+def pid_tf(K_p: float, K_i: float, K_d: float) -> Any:
+    """``R(s) = K_p + K_i / s + K_d s = (K_d s^2 + K_p s + K_i) / s`` (Eq. 15)."""
+    return control.tf([K_d, K_p, K_i], [1.0, 0.0])
+
+
+def _finite(x: Any) -> float | None:
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def loop_margins(H: Any) -> dict[str, Any]:
+    """Margins of an open loop with python-control's ``stability_margins``.
+
+    ``gain_margin_db = 20 log10(K_g)`` at the phase crossover ``w_pc`` (arg H = -180 deg) that
+    python-control selects (the one with GM closest to 0 dB), ``phase_margin_deg`` at the gain
+    crossover ``w_gc`` (|H| = 1) with the smallest |PM|; ``None`` when there is no crossover
+    (infinite margin). All crossovers are listed too. Works for a ``TransferFunction``
+    (polynomial method) and an ``FRD`` (spline interpolation, only inside its grid).
+    """
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        gm, pm, sm, wpc, wgc, wms = control.stability_margins(H)
+        gms, pms, _, wpcs, wgcs, _ = control.stability_margins(H, returnall=True)
+    gm_db = 20.0 * math.log10(gm) if gm > 0 and math.isfinite(gm) else None
+    return {
+        "gain_margin_db": gm_db,
+        "w_pc": _finite(wpc) if gm_db is not None else None,
+        "phase_margin_deg": _finite(pm),
+        "w_gc": _finite(wgc) if math.isfinite(pm) else None,
+        "stability_margin": _finite(sm),
+        "w_pc_all": [float(v) for v in np.atleast_1d(wpcs)],
+        "gain_margin_db_all": [
+            20.0 * math.log10(v) if v > 0 and math.isfinite(v) else None for v in np.atleast_1d(gms)
+        ],
+        "w_gc_all": [float(v) for v in np.atleast_1d(wgcs)],
+        "phase_margin_deg_all": [float(v) for v in np.atleast_1d(pms)],
+    }
+
+
+@dataclass
+class Design:
+    """A PID design: gains, how the free parameter was fixed, the loop and its margins."""
+
+    K_p: float
+    K_i: float
+    K_d: float
+    w_gc: float
+    phi_m: float
+    mode: str
+    R_gc: complex
+    pade_order: int
+    margins: dict[str, Any]
+    margins_frd: dict[str, Any]
+    closed_loop_stable: bool
+    H: Any  # control.TransferFunction: R(s) G_n(s)
+    warnings: list[str] = field(default_factory=list)
+
+
+class _Loop:
+    """Everything the design needs from an identified model (G on the jw axis, rational G)."""
+
+    def __init__(self, model: IdentifiedModel, w_max: float):
+        self.model = model
+        self.w_max = w_max
+        self.n, self.pade_error = pade_order_for(model.T, w_max)
+        self.G = model.G_tf(self.n)
+
+    def H(self, K_p: float, K_i: float, K_d: float) -> Any:
+        return pid_tf(K_p, K_i, K_d) * self.G
+
+
+def _gains_from_ki(R_gc: complex, w_gc: float, K_i: float) -> tuple[float, float, float]:
+    """Eq. 17: ``K_p = Re R``; Eq. 18 solved for ``K_d = (Im R + K_i / w_gc) / w_gc``."""
+    return R_gc.real, K_i, (R_gc.imag + K_i / w_gc) / w_gc
+
+
+def design_pid(
+    model: IdentifiedModel,
+    w_gc: float = PAPER["w_gc"],
+    phi_m: float = PAPER["phi_m"],
+    *,
+    K_i: float | None = None,
+    K_d: float | None = None,
+    gain_margin_db: float | None = None,
+    w_pc: float | None = None,
+    w_max: float | None = None,
+) -> Design:
+    r"""PID gains from Eqs. 17 and 18 for the gain crossover ``w_gc`` (rad/s), phase margin
+    ``phi_m`` (deg), and exactly one of (default ``K_i = 14.3``, the paper's):
+
+    * ``K_i``: ``K_d = (Im R(j w_gc) + K_i / w_gc) / w_gc`` (Eq. 18).
+    * ``K_d``: ``K_i = w_gc (K_d w_gc - Im R(j w_gc))`` (Eq. 18).
+    * ``gain_margin_db``: the ``K_i`` on the line of Eq. 18 whose loop has this gain margin
+      (python-control's margins on the Pade loop), searched with ``K_i, K_d >= 0``, i.e.
+      ``K_i >= max(0, -w_gc Im R)``: a log scan of ``K_i`` then Brent's method; the smallest
+      such ``K_i`` is returned.
+    * ``w_pc``: the phase crossover at ``w_pc``, i.e. ``arg R(j w_pc) = -pi - arg G(j w_pc)``
+      (mod 2 pi). With ``Re R = K_p > 0`` this needs the angle ``theta`` in (-90, 90) deg;
+      then ``K_d w_pc - K_i / w_pc = K_p tan(theta)`` and Eq. 18 are two linear equations in
+      ``K_i, K_d`` (regular for ``w_pc != w_gc``).
+
+    ``R(j w_gc) = -e^{j phi_m} / G(j w_gc)`` uses the exact delay. Raises TuningError for an
+    infeasible request (``K_p <= 0``, an unreachable gain margin or phase crossover).
+    """
+    given = [v is not None for v in (K_i, K_d, gain_margin_db, w_pc)]
+    if sum(given) > 1:
+        raise TuningError("give only one of K_i, K_d, gain_margin_db, w_pc")
+    if sum(given) == 0:
+        K_i = DEFAULT_K_I
+    if not (w_gc > 0.0 and math.isfinite(w_gc)):
+        raise TuningError(f"w_gc must be > 0 rad/s, got {w_gc}")
+    if not 0.0 < phi_m < 180.0:
+        raise TuningError(f"phi_m must be in (0, 180) deg, got {phi_m}")
+    w_nyq = math.pi / model.dt
+    w_max_given = w_max
+    if w_max is None:
+        w_max = min(w_nyq, 20.0 * w_gc)
+    loop = _Loop(model, w_max)
+    G_gc = complex(model.G_response(w_gc))
+    R_gc = -np.exp(1j * math.radians(phi_m)) / G_gc
+    if R_gc.real <= 0.0:
+        raise TuningError(
+            f"Eq. 17 gives K_p = Re R(j w_gc) = {R_gc.real:.4g} <= 0 for w_gc = {w_gc} rad/s and "
+            f"phi_m = {phi_m} deg (arg G(j w_gc) = {math.degrees(np.angle(G_gc)):.1f} deg): "
+            "choose a lower w_gc or phi_m"
+        )
+    notes: list[str] = []
+    if K_i is not None:
+        mode = "K_i"
+        gains = _gains_from_ki(R_gc, w_gc, float(K_i))
+    elif K_d is not None:
+        mode = "K_d"
+        gains = (R_gc.real, w_gc * (float(K_d) * w_gc - R_gc.imag), float(K_d))
+    elif w_pc is not None:
+        mode = "w_pc"
+        if not w_pc > 0.0 or abs(w_pc - w_gc) < 1e-9 * w_gc:
+            raise TuningError(f"w_pc must be > 0 and differ from w_gc, got {w_pc}")
+        G_pc = complex(model.G_response(w_pc))
+        theta = float(np.angle(np.exp(1j * (-math.pi - np.angle(G_pc)))))
+        if abs(theta) >= math.pi / 2 - 1e-9:
+            raise TuningError(
+                f"no PID with K_p = {R_gc.real:.4g} > 0 puts the phase crossover at w_pc = {w_pc} "
+                f"rad/s: R(j w_pc) would need the angle {math.degrees(theta):.1f} deg "
+                "(|angle| < 90 deg needed)"
+            )
+        a = np.array([[w_gc, -1.0 / w_gc], [w_pc, -1.0 / w_pc]])
+        b = np.array([R_gc.imag, R_gc.real * math.tan(theta)])
+        kd, ki = np.linalg.solve(a, b)
+        gains = (R_gc.real, float(ki), float(kd))
+    else:
+        mode = "gain_margin_db"
+        gains = _search_gain_margin(loop, R_gc, w_gc, float(gain_margin_db))
+    kp, ki, kd = (float(g) for g in gains)
+    if ki < 0.0:
+        notes.append(f"K_i = {ki:.4g} < 0")
+    if kd < 0.0:
+        notes.append(f"K_d = {kd:.4g} < 0 (K_i >= {-w_gc * R_gc.imag:.4g} gives K_d >= 0)")
+    margins_frd = loop_margins(_frd_loop(model, kp, ki, kd, w_gc, w_nyq))
+    w_pc_exact = margins_frd["w_pc"]
+    if w_max_given is None and w_pc_exact is not None and 2.0 * w_pc_exact > loop.w_max:
+        # the phase crossover lies beyond the range the Pade order was chosen for: widen it
+        loop = _Loop(model, min(w_nyq, 2.0 * w_pc_exact))
+    if loop.pade_error > _PADE_TOL:
+        notes.append(
+            f"the Pade approximation of order {loop.n} of the delay {model.T:.4g} s has a phase "
+            f"error up to {loop.pade_error:.2g} rad below {loop.w_max:.4g} rad/s"
+        )
+    H = loop.H(kp, ki, kd)
+    margins = loop_margins(H)
+    cl_poles = _poles(control.feedback(H, 1))
+    stable = bool(np.all(np.real(cl_poles) < 0.0))
+    if not stable:
+        notes.append("the designed closed loop (Pade model) is unstable")
+    n_rhp = int(np.sum(np.real(_poles(loop.G)) > 0.0))
+    if n_rhp:
+        notes.append(
+            f"G(s) has {n_rhp} unstable pole(s) (M(0) = K = {model.K:.4g} >= 1?): gain and phase "
+            "margins do not certify stability; check the closed-loop poles"
+        )
+    for key in ("gain_margin_db", "phase_margin_deg"):
+        a_, b_ = margins[key], margins_frd[key]
+        if (a_ is None) != (b_ is None) or (
+            a_ is not None and abs(a_ - b_) > 1e-3 * max(1.0, abs(a_))
+        ):
+            notes.append(
+                f"{key}: Pade loop (order {loop.n}) gives {a_}, exact-delay FRD gives {b_}"
+            )
+    return Design(
+        kp,
+        ki,
+        kd,
+        float(w_gc),
+        float(phi_m),
+        mode,
+        complex(R_gc),
+        loop.n,
+        margins,
+        margins_frd,
+        stable,
+        H,
+        notes,
+    )
+
+
+def _poles(sys: Any) -> np.ndarray:
+    """Poles of a transfer function (``control.poles``; ``control.pole`` before 0.9.1)."""
+    return np.asarray((getattr(control, "poles", None) or control.pole)(sys))
+
+
+def _frd_loop(model: IdentifiedModel, kp: float, ki: float, kd: float, w_gc: float, w_hi: float):
+    """``control.frd`` of ``R(jw) G(jw)`` with the exact delay on a log grid (w_gc included)."""
+    w = np.unique(np.r_[np.logspace(math.log10(w_gc / 1000.0), math.log10(w_hi), 4000), w_gc])
+    R = kp + 1j * (kd * w - ki / w)
+    return control.frd(R * model.G_response(w), w)
+
+
+def _search_gain_margin(
+    loop: _Loop, R_gc: complex, w_gc: float, target_db: float
+) -> tuple[float, float, float]:
+    """``K_i`` on Eq. 18's line (``K_i, K_d >= 0``) with gain margin ``target_db``."""
+    ki_lo = max(0.0, -w_gc * R_gc.imag)
+    span = abs(R_gc) * w_gc
+    kis = np.r_[ki_lo, ki_lo + span * np.logspace(-4, 3, 57)]
+
+    def gm_db(ki: float) -> float:
+        kp, ki_, kd = _gains_from_ki(R_gc, w_gc, ki)
+        g = loop_margins(loop.H(kp, ki_, kd))["gain_margin_db"]
+        return math.inf if g is None else g
+
+    values = np.array([gm_db(k) for k in kis])
+    diff = values - target_db
+    for i in range(len(kis) - 1):
+        a, b = diff[i], diff[i + 1]
+        if not (np.isfinite(a) and np.isfinite(b)) or a * b > 0.0:
+            continue
+        if a == 0.0:
+            return _gains_from_ki(R_gc, w_gc, float(kis[i]))
+        ki = optimize.brentq(lambda k: gm_db(k) - target_db, kis[i], kis[i + 1], xtol=1e-12)
+        if abs(gm_db(ki) - target_db) < 1e-6:
+            return _gains_from_ki(R_gc, w_gc, float(ki))
+    finite = values[np.isfinite(values)]
+    reach = (
+        f"{finite.min():.3g} to {finite.max():.3g} dB" if finite.size else "no finite gain margin"
+    )
+    raise TuningError(
+        f"no K_i >= {ki_lo:.4g} (with K_d >= 0) gives a gain margin of {target_db} dB at "
+        f"w_gc = {w_gc} rad/s: the scan reaches {reach}"
+    )
+
+
+# --- the whole procedure ------------------------------------------------------------------------
+
+
+def _oscillations(data: StepData, model: IdentifiedModel) -> int:
+    """Number of overshoot peaks of the mean force after the step (the paper wants several)."""
+    d = data.uniform()
+    k = d.step_index
+    y = d.f_mean[k:]
+    yf = model.y0 + model.K * (d.f_ref[-1] - d.f_ref[0])
+    amp = abs(yf - model.y0)
+    if amp == 0.0:
+        return 0
+    sign = 1.0 if yf > model.y0 else -1.0
+    peaks, _ = signal.find_peaks(sign * (y - yf), prominence=0.02 * amp)
+    return int(sum(1 for i in peaks if sign * (y[i] - yf) > 0.01 * amp))
+
+
+def tune(
+    data: StepData,
+    *,
+    K_p_step: float | None = None,
+    w_gc: float = PAPER["w_gc"],
+    phi_m: float = PAPER["phi_m"],
+    K_i: float | None = None,
+    K_d: float | None = None,
+    gain_margin_db: float | None = None,
+    w_pc: float | None = None,
+    order: int | str = "auto",
+) -> dict[str, Any]:
+    """Identify ``M`` from the step data, design the PID, check the margins (Section 3.4).
+
+    Returns a JSON-friendly dict: ``K_p``, ``K_i``, ``K_d``, ``gain_margin_db`` (None:
+    infinite), ``w_pc`` (rad/s), ``phase_margin_deg``, ``fit_r2`` (the required keys), and
+    ``w_gc`` (achieved gain crossover, rad/s), ``w_gc_design``, ``phi_m_design``, ``mode``,
+    ``model`` (identified parameters), ``pade_order``, ``margins`` (all crossovers, Pade loop),
+    ``margins_frd`` (exact-delay cross-check), ``closed_loop_stable``, ``oscillations``,
+    ``warnings`` and ``paper`` (:data:`PAPER`). The free parameter: see :func:`design_pid`.
+    """
+    model = fit_step_model(data, K_p_step, order=order)
+    design = design_pid(
+        model, w_gc, phi_m, K_i=K_i, K_d=K_d, gain_margin_db=gain_margin_db, w_pc=w_pc
+    )
+    notes = list(design.warnings)
+    osc = _oscillations(data, model)
+    if osc < 2:
+        notes.append(
+            f"the step response shows {osc} overshoot peak(s); the paper's procedure wants "
+            "several oscillations (raise K_p of the step experiment)"
+        )
+    if model.fit_r2 < 0.95:
+        notes.append(f"poor fit of M(s): R^2 = {model.fit_r2:.3f}")
+    m = design.margins
+    return {
+        "K_p": design.K_p,
+        "K_i": design.K_i,
+        "K_d": design.K_d,
+        "gain_margin_db": m["gain_margin_db"],
+        "w_pc": m["w_pc"],
+        "phase_margin_deg": m["phase_margin_deg"],
+        "fit_r2": model.fit_r2,
+        "w_gc": m["w_gc"],
+        "w_gc_design": design.w_gc,
+        "phi_m_design": design.phi_m,
+        "mode": design.mode,
+        "model": model.as_dict(),
+        "pade_order": design.pade_order,
+        "margins": m,
+        "margins_frd": design.margins_frd,
+        "closed_loop_stable": design.closed_loop_stable,
+        "oscillations": osc,
+        "source": data.source,
+        "warnings": notes,
+        "paper": dict(PAPER),
+        "_model": model,
+        "_design": design,
+    }
+
+
+def public(result: Mapping[str, Any]) -> dict[str, Any]:
+    """The result without the private objects (``_model``, ``_design``), for JSON."""
+    return {k: v for k, v in result.items() if not k.startswith("_")}
+
+
+# --- plot ---------------------------------------------------------------------------------------
+
+
+def plot_tuning(result: Mapping[str, Any], data: StepData, path: str | Path) -> Path:
+    """Figure: the step response with the fitted model, and the Bode plot of the designed open
+    loop ``H = R G`` (the Pade loop the margins are computed on) with the gain crossover, phase
+    crossover and both margins marked. Written with matplotlib's Agg backend."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    model: IdentifiedModel = result["_model"]
+    design: Design = result["_design"]
+    d = data.uniform()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig, (ax0, ax1, ax2) = plt.subplots(
+        3, 1, figsize=(7.5, 9.0), gridspec_kw={"height_ratios": [1.2, 1, 1]}
+    )
+    ax0.plot(d.time, d.f_mean, ".", ms=2, color="0.4", label="mean force (data)")
+    ax0.plot(d.time, model.simulate(d.time, d.f_ref), "C0", lw=1.5, label="fit M(s)")
+    ax0.plot(d.time, d.f_ref, "C1--", lw=1, label="f_ref")
+    delay = f", T = {model.T * 1e3:.2f} ms" if model.T > 0 else ""
+    extra = f", p = {model.p:.3g} rad/s" if model.order == 3 else ""
+    ax0.set_title(
+        f"step experiment (K_p = {model.K_p_step:g}): order {model.order}, K = {model.K:.3g}, "
+        f"w = {model.w:.3g} rad/s, zeta = {model.zeta:.3g}{delay}{extra}, "
+        f"R^2 = {model.fit_r2:.4f}",
+        fontsize=8,
+    )
+    ax0.set_xlabel("time (s)")
+    ax0.set_ylabel("force (N)")
+    ax0.legend(fontsize=8)
+    m = design.margins
+    w_top = math.pi / model.dt
+    w_pc = m["w_pc"] or design.w_gc
+    w = np.logspace(math.log10(design.w_gc / 100.0), math.log10(min(w_top, 10.0 * w_pc)), 1500)
+    h = np.asarray(design.H(1j * w)).ravel()  # python-control evaluates the loop
+    mag = np.abs(h)
+    phase = np.degrees(np.unwrap(np.angle(h)))
+    # put the phase on the branch where it is -180 + phi_m at w_gc
+    ph_gc = np.interp(design.w_gc, w, phase)
+    phase = phase - 360.0 * round((ph_gc - (design.phi_m - 180.0)) / 360.0)
+    ax1.semilogx(w, 20 * np.log10(mag), "C0")
+    ax1.axhline(0.0, color="0.6", lw=0.8)
+    ax2.semilogx(w, phase, "C0")
+    ax2.axhline(-180.0, color="0.6", lw=0.8)
+    ax2.set_ylim(max(float(phase.min()), -540.0) - 10.0, float(phase.max()) + 10.0)
+    if m["w_gc"]:
+        ax1.axvline(m["w_gc"], color="C2", ls=":", lw=1)
+        ax2.axvline(m["w_gc"], color="C2", ls=":", lw=1)
+        ax2.annotate(
+            "",
+            xy=(m["w_gc"], -180.0),
+            xytext=(m["w_gc"], -180.0 + m["phase_margin_deg"]),
+            arrowprops={"arrowstyle": "<->", "color": "C2"},
+        )
+        ax2.text(
+            m["w_gc"],
+            -180.0 + 0.5 * m["phase_margin_deg"],
+            f"  phi_m = {m['phase_margin_deg']:.1f} deg at {m['w_gc']:.3g} rad/s",
+            color="C2",
+            fontsize=8,
+        )
+    if m["w_pc"] and m["gain_margin_db"] is not None:
+        ax1.axvline(m["w_pc"], color="C3", ls=":", lw=1)
+        ax2.axvline(m["w_pc"], color="C3", ls=":", lw=1)
+        ax1.annotate(
+            "",
+            xy=(m["w_pc"], 0.0),
+            xytext=(m["w_pc"], -m["gain_margin_db"]),
+            arrowprops={"arrowstyle": "<->", "color": "C3"},
+        )
+        ax1.text(
+            m["w_pc"],
+            -0.5 * m["gain_margin_db"],
+            f"  K_g = {m['gain_margin_db']:.1f} dB at {m['w_pc']:.3g} rad/s",
+            color="C3",
+            fontsize=8,
+        )
+    ax1.set_title(
+        f"open loop H = R G: K_p = {design.K_p:.4g}, K_i = {design.K_i:.4g}, "
+        f"K_d = {design.K_d:.4g} (Pade order {design.pade_order})",
+        fontsize=8,
+    )
+    ax1.set_ylabel("|H| (dB)")
+    ax2.set_ylabel("arg H (deg)")
+    ax2.set_xlabel("frequency (rad/s)")
+    for ax in (ax1, ax2):
+        ax.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+# --- command line -------------------------------------------------------------------------------
+
+
+def cli_run(args: Any, log: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """``cdpr-fcn tune``: the step data (CSV or co-simulation), :func:`tune`, the plot."""
+    free = {
+        "K_i": args.k_i,
+        "K_d": getattr(args, "k_d", None),
+        "gain_margin_db": args.gain_margin_db,
+        "w_pc": args.w_pc,
+    }
+    if sum(v is not None for v in free.values()) > 1:
+        raise TuningError("give only one of --k-i, --k-d, --gain-margin-db, --w-pc")
+    if args.from_csv:
+        if args.k_p_step is None:
+            raise TuningError(
+                "--from-csv needs --k-p-step: the proportional gain the step was recorded with "
+                "(Eq. 16)"
+            )
+        data = read_step_csv(args.from_csv)
+    else:
+        if log:
+            log(f"running the step experiment in the co-simulation (FMUs in {args.fmu_dir})")
+        data = run_step_experiment(
+            args.k_p_step if args.k_p_step is not None else DEFAULT_K_P_STEP,
+            args.f_ref0,
+            args.f_ref1,
+            args.t_step,
+            args.t_end,
+            tuple(args.position),
+            args.fmu_dir,
+        )
+    result = tune(
+        data,
+        K_p_step=args.k_p_step if args.from_csv else data.K_p,
+        w_gc=args.w_gc,
+        phi_m=args.phi_m,
+        order=args.order if args.order == "auto" else int(args.order),
+        **free,
+    )
+    if args.plot:
+        plot_tuning(result, data, args.plot)
+        result["plot"] = str(args.plot)
+    return public(result)
+
+
+#: K_p of the co-simulated step experiment when --k-p-step is not given. Placeholder until the
+#: plant FMU exists: check that the response oscillates (``oscillations`` >= 2).
+DEFAULT_K_P_STEP = 1.0
+
+
+def cli_text(res: Mapping[str, Any]) -> str:
+    """Human-readable report, with the paper's values beside."""
+    p = res["paper"]
+
+    def f(v: Any, fmt: str) -> str:
+        return "inf" if v is None else format(v, fmt)
+
+    mdl = res["model"]
+    lines = [
+        f"step data: {res['source']}  (oscillations: {res['oscillations']})",
+        f"identified M(s): order {mdl['order']}, K = {mdl['K']:.4g}, w = {mdl['w']:.4g} rad/s, "
+        f"zeta = {mdl['zeta']:.4g}, T = {mdl['T'] * 1e3:.3g} ms"
+        + (f", p = {mdl['p']:.4g} rad/s" if mdl["p"] else "")
+        + f"; fit R^2 = {res['fit_r2']:.5f}",
+        f"design: w_gc = {res['w_gc_design']:g} rad/s, phi_m = {res['phi_m_design']:g} deg, "
+        f"free parameter fixed by {res['mode']}",
+        f"{'':>18} {'tool':>10} {'paper':>10}",
+        f"{'K_p':>18} {res['K_p']:>10.4g} {p['K_p']:>10.4g}",
+        f"{'K_i (1/s)':>18} {res['K_i']:>10.4g} {p['K_i']:>10.4g}",
+        f"{'K_d (s)':>18} {res['K_d']:>10.4g} {p['K_d']:>10.4g}",
+        f"{'gain margin (dB)':>18} {f(res['gain_margin_db'], '>10.3g')} "
+        f"{p['gain_margin_db']:>10.3g}",
+        f"{'w_pc (rad/s)':>18} {f(res['w_pc'], '>10.4g')} {p['w_pc']:>10.4g}",
+        f"{'phase margin (deg)':>18} {f(res['phase_margin_deg'], '>10.4g')} {p['phi_m']:>10.4g}",
+        f"{'w_gc (rad/s)':>18} {f(res['w_gc'], '>10.4g')} {p['w_gc']:>10.4g}",
+        f"closed loop stable (Pade order {res['pade_order']}): {res['closed_loop_stable']}",
+    ]
+    lines += [f"warning: {w}" for w in res["warnings"]]
+    if "plot" in res:
+        lines.append(f"plot written to {res['plot']}")
+    return "\n".join(lines)

@@ -1,0 +1,346 @@
+"""The tuning procedure of Section 3.4 (sims/tuning.py) on synthetic step data from known M(s).
+
+Truth data are generated independently of the identification's simulator: python-control's
+step response of the delay-free M(s) (the step starts exactly at t_step + T, a sample instant)
+or the closed-form second-order step response for a delay between samples; seeded noise.
+The margins are checked with python-control's ``stability_margins``/``margin``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import control
+import numpy as np
+import pytest
+
+from sims.cli import main
+from sims.tuning import (
+    PAPER,
+    StepData,
+    TuningError,
+    design_pid,
+    fit_step_model,
+    read_step_csv,
+    run_step_experiment,
+    tune,
+)
+
+TRUE2 = {"K": 0.8, "w": 40.0, "zeta": 0.15, "T": 0.012}
+K_P_STEP = 2.0
+PROJECT_ROOT = Path(__file__).resolve().parents[2]
+
+
+def synth(
+    K: float = 0.8,
+    w: float = 40.0,
+    zeta: float = 0.15,
+    T: float = 0.012,
+    p: float | None = None,
+    noise: float = 0.01,
+    seed: int = 1,
+    dt: float = 1e-3,
+    t_end: float = 1.5,
+    t_step: float = 0.3,
+    u0: float = 15.0,
+    u1: float = 20.0,
+    y0: float = 14.0,
+) -> StepData:
+    """Mean force of a known M(s) = K w^2 [p/(s+p)] e^{-sT} / (s^2 + 2 zeta w s + w^2)."""
+    t = np.arange(round(t_end / dt) + 1) * dt
+    y = np.full(t.size, y0)
+    k = int(round((t_step + T) / dt))
+    if abs(k * dt - (t_step + T)) < 1e-12:  # delay on the grid: python-control's step response
+        num, den = [K * w**2], [1.0, 2 * zeta * w, w**2]
+        if p is not None:
+            num, den = [K * w**2 * p], np.polymul(den, [1.0, p])
+        r = control.step_response(control.tf(num, den), T=t[k:] - t[k])
+        y[k:] += (u1 - u0) * r.outputs
+    else:  # closed-form underdamped second-order step response
+        assert p is None and zeta < 1.0
+        tau = t - t_step - T
+        wd = w * math.sqrt(1 - zeta**2)
+        s = 1 - np.exp(-zeta * w * tau) * (
+            np.cos(wd * tau) + zeta / math.sqrt(1 - zeta**2) * np.sin(wd * tau)
+        )
+        y += np.where(tau > 0, (u1 - u0) * K * s, 0.0)
+    y += noise * np.random.default_rng(seed).standard_normal(t.size)
+    return StepData(t, np.where(t >= t_step - 1e-12, u1, u0), y, "synthetic", K_P_STEP)
+
+
+@pytest.fixture(scope="module")
+def data2() -> StepData:
+    return synth()
+
+
+@pytest.fixture(scope="module")
+def model2(data2):
+    return fit_step_model(data2)
+
+
+def G_independent(m, w: float) -> complex:
+    """G(jw) = M / (K_p (1 - M)) (Eq. 16) from the model parameters, computed here."""
+    s = 1j * w
+    M = m.K * m.w**2 * np.exp(-s * m.T) / (s**2 + 2 * m.zeta * m.w * s + m.w**2)
+    if m.order == 3:
+        M *= m.p / (s + m.p)
+    return M / (m.K_p_step * (1 - M))
+
+
+def rel(a: float, b: float) -> float:
+    return abs(a - b) / abs(b)
+
+
+# --- identification -----------------------------------------------------------------------------
+
+
+def test_second_order_recovered(model2):
+    assert model2.order == 2
+    for key, true in TRUE2.items():
+        assert rel(getattr(model2, key), true) < 0.01, key
+    assert abs(model2.y0 - 14.0) < 0.01
+    assert model2.fit_r2 > 0.99
+
+
+def test_delay_between_samples_recovered():
+    m = fit_step_model(synth(T=0.0123, zeta=0.3, w=30.0, seed=2))
+    assert m.order == 2
+    assert rel(m.T, 0.0123) < 0.02
+    assert rel(m.w, 30.0) < 0.01 and rel(m.zeta, 0.3) < 0.01
+    assert m.fit_r2 > 0.99
+
+
+def test_third_order_selected_and_recovered():
+    m = fit_step_model(synth(p=60.0, seed=3))
+    assert m.order == 3
+    assert m.candidates[3]["bic"] < m.candidates[2]["bic"] - 10
+    for key, true in {**TRUE2, "p": 60.0}.items():
+        assert rel(getattr(m, key), true) < 0.03, key
+    assert m.fit_r2 > 0.99
+
+
+def test_nonuniform_time_grid_is_resampled():
+    d = synth(seed=4)
+    jitter = np.random.default_rng(5).uniform(-2e-5, 2e-5, d.time.size)
+    jitter[0] = 0.0
+    m = fit_step_model(StepData(d.time + jitter, d.f_ref, d.f_mean, "jittered", K_P_STEP))
+    assert rel(m.w, TRUE2["w"]) < 0.01 and rel(m.T, TRUE2["T"]) < 0.05
+
+
+def test_k_p_step_is_required():
+    d = synth()
+    d.K_p = None
+    with pytest.raises(TuningError, match="K_p"):
+        fit_step_model(d)
+
+
+def test_no_step_is_an_error():
+    t = np.arange(100) * 1e-3
+    with pytest.raises(TuningError, match="never changes"):
+        fit_step_model(StepData(t, np.full(100, 15.0), 14.0 + 0.01 * np.sin(t), "flat", 1.0))
+
+
+# --- design -------------------------------------------------------------------------------------
+
+
+def test_design_satisfies_eqs_17_18(model2):
+    w_gc, phi_m = 17.6, 80.0
+    d = design_pid(model2, w_gc, phi_m, K_i=14.3)
+    R = -np.exp(1j * math.radians(phi_m)) / G_independent(model2, w_gc)
+    assert d.K_p == pytest.approx(R.real, rel=1e-9)  # Eq. 17
+    assert d.K_d * w_gc - d.K_i / w_gc == pytest.approx(R.imag, rel=1e-9)  # Eq. 18
+    # checked through python-control on the identified (Pade) loop
+    assert abs(d.H(1j * w_gc)) == pytest.approx(1.0, abs=1e-6)
+    _, pms, _, _, wgcs, _ = control.stability_margins(d.H, returnall=True)
+    i = int(np.argmin(np.abs(wgcs - w_gc)))
+    assert wgcs[i] == pytest.approx(w_gc, abs=1e-6)
+    assert pms[i] == pytest.approx(phi_m, abs=1e-6)
+    # the exact-delay frequency-response cross-check agrees
+    assert d.margins_frd["phase_margin_deg"] == pytest.approx(phi_m, abs=1e-6)
+    assert d.margins_frd["gain_margin_db"] == pytest.approx(d.margins["gain_margin_db"], abs=1e-3)
+    assert d.closed_loop_stable and not d.warnings
+
+
+@pytest.mark.parametrize("K_i", [14.3, 25.0])
+def test_k_i_given_gives_k_d_from_eq18(model2, K_i):
+    w_gc = 17.6
+    d = design_pid(model2, w_gc, 80.0, K_i=K_i)
+    R = -np.exp(1j * math.radians(80.0)) / G_independent(model2, w_gc)
+    assert d.K_i == K_i
+    assert d.K_d == pytest.approx((R.imag + K_i / w_gc) / w_gc, rel=1e-9)
+    # K_d given is the inverse
+    back = design_pid(model2, w_gc, 80.0, K_d=d.K_d)
+    assert back.K_i == pytest.approx(K_i, rel=1e-9) and back.K_p == d.K_p
+
+
+def test_paper_gains_satisfy_eq18_at_the_paper_crossover():
+    """The paper's K_p, K_i, K_d are one point of Eqs. 17/18: R(j w_gc) of those gains."""
+    from sims.tuning import _gains_from_ki
+
+    w = PAPER["w_gc"]
+    R = complex(PAPER["K_p"], PAPER["K_d"] * w - PAPER["K_i"] / w)
+    kp, ki, kd = _gains_from_ki(R, w, PAPER["K_i"])
+    assert (kp, ki) == (PAPER["K_p"], PAPER["K_i"]) and kd == pytest.approx(PAPER["K_d"])
+
+
+def test_gain_margin_mode_achieves_it(model2):
+    d = design_pid(model2, 17.6, 80.0, gain_margin_db=10.0)
+    assert d.mode == "gain_margin_db"
+    gm, pm, wpc, wgc = control.margin(d.H)
+    assert 20 * math.log10(gm) == pytest.approx(10.0, abs=1e-6)
+    assert d.margins["gain_margin_db"] == pytest.approx(10.0, abs=1e-6)
+    assert pm == pytest.approx(80.0, abs=1e-6) and wgc == pytest.approx(17.6, abs=1e-6)
+    assert abs(d.H(1j * wpc)) == pytest.approx(10 ** (-10.0 / 20), rel=1e-6)
+    assert d.K_i > 0 and d.K_d > 0
+    # the K_i = 14.3 design has a larger margin: more K_i is needed for only 10 dB
+    assert d.K_i > design_pid(model2, 17.6, 80.0, K_i=14.3).K_i
+
+
+def test_unreachable_gain_margin_is_an_error(model2):
+    with pytest.raises(TuningError, match="gain margin of 60"):
+        design_pid(model2, 17.6, 80.0, gain_margin_db=60.0)
+
+
+def test_phase_crossover_mode(model2):
+    d = design_pid(model2, 17.6, 80.0, w_pc=120.0)
+    assert d.mode == "w_pc"
+    _, _, _, wpcs, _, _ = control.stability_margins(d.H, returnall=True)
+    assert np.min(np.abs(wpcs - 120.0)) < 1e-6
+    h = complex(d.H(1j * 120.0))
+    assert h.real < 0 and abs(h.imag) < 1e-8 * abs(h)  # on the negative real axis
+    assert abs(d.H(1j * 17.6)) == pytest.approx(1.0, abs=1e-6)  # Eqs. 17/18 still hold
+    R = -np.exp(1j * math.radians(80.0)) / G_independent(model2, 17.6)
+    assert d.K_d * 17.6 - d.K_i / 17.6 == pytest.approx(R.imag, rel=1e-9)
+
+
+def test_unreachable_phase_crossover_is_an_error(model2):
+    with pytest.raises(TuningError, match="phase crossover"):
+        design_pid(model2, 17.6, 80.0, w_pc=150.0)
+
+
+def test_infeasible_crossover_is_an_error(model2):
+    with pytest.raises(TuningError, match="K_p = Re R"):
+        design_pid(model2, 60.0, 80.0)
+
+
+def test_tune_result_keys(data2):
+    res = tune(data2)
+    for key in ("K_p", "K_i", "K_d", "gain_margin_db", "w_pc", "phase_margin_deg", "fit_r2"):
+        assert isinstance(res[key], float), key
+    assert res["K_i"] == 14.3 and res["phase_margin_deg"] == pytest.approx(80.0, abs=1e-6)
+    assert res["w_gc"] == pytest.approx(17.6, abs=1e-6)
+    assert res["oscillations"] >= 2 and res["warnings"] == []
+    assert res["paper"]["K_p"] == 0.206
+
+
+# --- CSV ----------------------------------------------------------------------------------------
+
+
+def test_csv_plain_header(tmp_path, data2):
+    path = tmp_path / "robot.csv"
+    rows = np.column_stack([data2.time, data2.f_ref, data2.f_mean])
+    np.savetxt(path, rows, delimiter=";", header="Time;F_REF;f_mean", comments="", fmt="%.10g")
+    d = read_step_csv(path)
+    np.testing.assert_allclose(d.f_mean, data2.f_mean, rtol=1e-9)
+    assert d.step_index == data2.step_index and d.K_p is None
+
+
+def test_csv_master_header(tmp_path, data2):
+    from sims.master import Result, write_csv
+
+    names = ["Plant.f[1]", "Controller.f_mean", "Controller.f_ref"]
+    cols = np.column_stack([data2.time, data2.f_mean + 1, data2.f_mean, data2.f_ref])
+    path = write_csv(Result(names, cols), tmp_path / "master.csv")
+    assert path.read_text().startswith('"time","Plant.f[1]","Controller.f_mean"')
+    d = read_step_csv(path)
+    np.testing.assert_array_equal(d.f_mean, data2.f_mean)
+    np.testing.assert_array_equal(d.f_ref, data2.f_ref)
+
+
+def test_csv_missing_column_is_named(tmp_path):
+    path = tmp_path / "bad.csv"
+    path.write_text("time,f_ref,force\n0,1,2\n0.001,1,2\n")
+    with pytest.raises(TuningError, match=r"missing column 'f_mean'.*'Controller.f_mean'"):
+        read_step_csv(path)
+
+
+def test_csv_bad_value_is_an_error(tmp_path):
+    path = tmp_path / "bad.csv"
+    path.write_text("time,f_ref,f_mean\n0,1,2\n0.001,x,2\n")
+    with pytest.raises(TuningError, match="non-numeric"):
+        read_step_csv(path)
+
+
+# --- CLI ----------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def step_csv(tmp_path_factory, data2) -> Path:
+    path = tmp_path_factory.mktemp("tune") / "step.csv"
+    rows = np.column_stack([data2.time, data2.f_ref, data2.f_mean])
+    np.savetxt(path, rows, delimiter=",", header="time,f_ref,f_mean", comments="", fmt="%.12g")
+    return path
+
+
+def test_cli_json(step_csv, tmp_path, capsys):
+    plot = tmp_path / "tune.png"
+    argv = ["tune", "--from-csv", str(step_csv), "--k-p-step", str(K_P_STEP)]
+    assert main([*argv, "--json", "--plot", str(plot)]) == 0
+    out = capsys.readouterr().out
+    assert out.count("\n") == 1
+    res = json.loads(out)
+    required = {"K_p", "K_i", "K_d", "gain_margin_db", "w_pc", "phase_margin_deg", "fit_r2"}
+    assert required <= set(res)
+    direct = tune(read_step_csv(step_csv), K_p_step=K_P_STEP)
+    assert res["K_p"] == pytest.approx(direct["K_p"], rel=1e-9)
+    assert res["fit_r2"] > 0.99 and res["plot"] == str(plot)
+    assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_cli_gain_margin_text(step_csv, capsys):
+    argv = ["tune", "--from-csv", str(step_csv), "--k-p-step", "2", "--gain-margin-db", "10"]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "free parameter fixed by gain_margin_db" in out and "paper" in out
+
+
+def test_cli_csv_needs_k_p_step(step_csv, capsys):
+    assert main(["tune", "--from-csv", str(step_csv), "--json"]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and "--k-p-step" in captured.err
+
+
+def test_cli_bad_csv(tmp_path, capsys):
+    path = tmp_path / "bad.csv"
+    path.write_text("time,f_mean\n0,1\n")
+    assert main(["tune", "--from-csv", str(path), "--k-p-step", "1", "--json"]) == 2
+    assert "missing column 'f_ref'" in capsys.readouterr().err
+
+
+def test_cli_without_fmus_says_build(tmp_path, capsys):
+    assert main(["tune", "--fmu-dir", str(tmp_path), "--json"]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and "cdpr-fcn build" in captured.err
+
+
+# --- co-simulation ------------------------------------------------------------------------------
+
+_PLANT = PROJECT_ROOT / "build" / "fmus" / "CdprPlant.fmu"
+
+
+@pytest.mark.skipif(
+    not _PLANT.is_file(),
+    reason=f"needs the built plant FMU {_PLANT} (the plant is not written yet; "
+    "then run `cdpr-fcn build`)",
+)
+def test_step_experiment_in_cosimulation():
+    data = run_step_experiment(1.0, 15.0, 20.0, 0.5, 1.5, fmu_dir=_PLANT.parent)
+    assert data.time.size == 1501 and data.K_p == 1.0
+    assert data.f_ref[0] == 15.0 and data.f_ref[-1] == 20.0
+    assert data.step_index == 500
+    # the mean force follows the step at least partly, and the model fits
+    assert data.f_mean[-1] - data.f_mean[400] > 0.5
+    res = tune(data)
+    assert res["fit_r2"] > 0.9
