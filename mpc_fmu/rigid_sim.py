@@ -1,0 +1,74 @@
+"""A small closed-loop simulation for the MPC: the rigid platform of Eq. 6 driven by the force
+command (force actuation, no cable elasticity, no drive dynamics), for tests and tuning.
+
+Each controller cycle (T) the MPC gets x_des(t), the platform's pose and twist and the applied
+forces of the previous cycle; its command is held for T while the platform is integrated with
+``substeps`` RK4 steps (:func:`mpc_fmu.platform.rk4_step`). Not bundled into the FMU.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from .algorithm import MpcController, ReferenceEstimator
+from .platform import rk4_step
+
+__all__ = ["SimResult", "simulate"]
+
+
+@dataclass
+class SimResult:
+    """Time series, one row per controller cycle (the state at the start of the cycle)."""
+
+    t: np.ndarray  # (K,) s
+    x: np.ndarray  # (K, 6) pose
+    x_des: np.ndarray  # (K, 6)
+    f_cmd: np.ndarray  # (K, m) N
+    status: np.ndarray  # (K,) qp_status
+    iterations: np.ndarray  # (K,)
+    p: np.ndarray  # (K,)
+
+    @property
+    def position_error(self) -> np.ndarray:
+        """|r - r_des| per cycle, m."""
+        return np.linalg.norm(self.x[:, :3] - self.x_des[:, :3], axis=1)
+
+
+def simulate(
+    ctrl: MpcController,
+    x_des_of_t: Callable[[float], np.ndarray],
+    duration: float,
+    x0: np.ndarray | None = None,
+    substeps: int = 1,
+) -> SimResult:
+    """Run the closed loop for ``duration`` s from rest at x0 (default x_des(0))."""
+    robot, T = ctrl.robot, ctrl.T
+    n = int(round(duration / T))
+    x0 = np.asarray(x_des_of_t(0.0) if x0 is None else x0, dtype=float)
+    z = np.concatenate([x0, np.zeros(6)])
+    f = np.full(robot.m, ctrl.f_ref)
+    est = ReferenceEstimator()
+    out = {k: [] for k in ("t", "x", "x_des", "f_cmd", "status", "iterations", "p")}
+    for i in range(n):
+        t = i * T
+        xdes = np.asarray(x_des_of_t(t), dtype=float)
+        xd_des, xdd_des = est.update(xdes, T)
+        res = ctrl.step(xdes, z[:6], z[6:], f, xd_des, xdd_des)
+        f = res.f_cmd
+        for k, v in (
+            ("t", t),
+            ("x", z[:6].copy()),
+            ("x_des", xdes),
+            ("f_cmd", f.copy()),
+            ("status", res.status),
+            ("iterations", res.iterations),
+            ("p", res.p),
+        ):
+            out[k].append(v)
+        h = T / substeps
+        for _ in range(substeps):
+            z = rk4_step(robot, z, f, h, ctrl.kinematics)
+    return SimResult(**{k: np.array(v) for k, v in out.items()})
