@@ -19,6 +19,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from pythonfmu import DefaultExperiment
 
 from cdpr import KINEMATIC_MODELS, Robot, inverse_kinematics, ipanema_mini
 from fcn_fmu.algorithm import PAPER_GAINS
@@ -35,6 +36,8 @@ class FcnController(FmuSlave):
     """Inverse kinematics with the nullspace force correction (Figure 3 of the paper)."""
 
     description = "IK controller with nullspace force correction (FCN) for a CDPR"
+    # hosts such as fmpy.simulate_fmu take their communication step from here
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=0.001)
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)

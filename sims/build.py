@@ -34,6 +34,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from fmu_common.model_description import fix_model_description
+from sims.shim import install_shim
 
 __all__ = ["FmuSpec", "FMUS", "PROJECT_ROOT", "BuildError", "build_all", "build_fmu"]
 
@@ -67,7 +68,7 @@ class FmuSpec:
 # The registry: one line per FMU.
 FMUS: list[FmuSpec] = [
     FmuSpec("trajectory_fmu/trajectory_fmu_slave.py", ("fmu_common", "trajectory_fmu")),
-    # FmuSpec("plant_fmu/cdpr_plant_fmu.py", ("fmu_common", "cdpr", "plant_fmu")),
+    FmuSpec("plant_fmu/cdpr_plant_fmu.py", ("fmu_common", "cdpr", "plant_fmu")),
     FmuSpec("fcn_fmu/fcn_controller_fmu.py", ("fmu_common", "cdpr", "fcn_fmu")),
 ]
 
@@ -104,6 +105,7 @@ def build_fmu(spec: FmuSpec, out_dir: Path, root: Path = PROJECT_ROOT) -> Path:
         ]
         fmu = _run_pythonfmu(script, out_dir, project_files)
     _fix_fmu(fmu, spec)
+    install_shim(fmu)  # fmi2Error and libpython loading on linux64 (see sims/shim.py)
     problems = validate(fmu)
     if problems:
         raise BuildError(f"{fmu.name} does not validate:\n" + "\n".join(problems))

@@ -19,7 +19,7 @@ the time, and the messages the FMU logged.
 
 from __future__ import annotations
 
-import ctypes
+import atexit
 import shutil
 import tempfile
 from collections.abc import Callable, Mapping
@@ -269,10 +269,8 @@ def simulate(
             if comp not in names:
                 raise MasterError(f"connection {conn} refers to unknown component {comp!r}")
 
-    workdir = tempfile.mkdtemp(prefix="cdpr-fcn-master-")
     instances: dict[str, _Instance] = {}
     messages: dict[str, list[str]] = {c.name: [] for c in spec.components}
-    unzipped: dict[str, str] = {}
 
     def logger(env, instance_name, status, category, message):  # noqa: ANN001 (C callback)
         name = instance_name.decode("utf-8", "replace") if instance_name else "?"
@@ -300,11 +298,7 @@ def simulate(
                     f"FMU {comp.source} of component {comp.name} not found in {fmu_dir} "
                     "(run `cdpr-fcn build` first)"
                 )
-            if comp.source not in unzipped:
-                unzipped[comp.source] = extract(
-                    str(fmu_path), unzipdir=str(Path(workdir) / comp.source)
-                )
-            inst = _Instance(comp, fmu_path, unzipped[comp.source], messages[comp.name])
+            inst = _Instance(comp, fmu_path, _extracted(fmu_path), messages[comp.name])
             instances[comp.name] = inst
             try:
                 # pythonfmu forwards log messages (errors included) only with logging on
@@ -443,7 +437,30 @@ def simulate(
                     inst.slave.freeInstance()
                 except Exception:  # freeing must not hide the original error
                     pass
-        shutil.rmtree(workdir, ignore_errors=True)
+
+
+_EXTRACTED: dict[tuple[str, int, int], str] = {}
+_EXTRACT_ROOT: list[str] = []
+
+
+def _extracted(fmu_path: Path) -> str:
+    """The FMU unzipped once per process (keyed by path, size and mtime), removed at exit.
+
+    Why not a fresh directory per run: pythonfmu 0.7's binary crashes (segfault in
+    fmi2Instantiate) when a pythonfmu FMU is instantiated again in a process after the directory
+    its first instance was loaded from has been deleted. Keeping the extraction for the process
+    lifetime avoids that, and saves the unzip on every run of a study.
+    """
+    st = fmu_path.stat()
+    key = (str(fmu_path.resolve()), st.st_size, st.st_mtime_ns)
+    if key not in _EXTRACTED:
+        if not _EXTRACT_ROOT:
+            root = tempfile.mkdtemp(prefix="cdpr-fcn-fmus-")
+            _EXTRACT_ROOT.append(root)
+            atexit.register(shutil.rmtree, root, True)
+        target = Path(_EXTRACT_ROOT[0]) / f"{len(_EXTRACTED)}-{fmu_path.stem}"
+        _EXTRACTED[key] = extract(str(fmu_path), unzipdir=str(target))
+    return _EXTRACTED[key]
 
 
 def _calloc() -> Callable[[int, int], int]:
@@ -474,7 +491,3 @@ def _progress(total: int, show: bool, desc: str) -> Any:
     except ImportError:
         return _NoBar()
     return tqdm(total=total, desc=desc, unit="step", unit_scale=True, leave=False)
-
-
-# ctypes keeps the callbacks alive only while referenced; the master holds them for the run
-_ = ctypes

@@ -13,7 +13,14 @@ from pathlib import Path
 from typing import Any
 from xml.sax.saxutils import quoteattr
 
-__all__ = ["SYSTEMS_DIR", "FCN_LOOP_SSD", "SsdComponent", "system_ssd", "fcn_loop_ssd"]
+__all__ = [
+    "SYSTEMS_DIR",
+    "FCN_LOOP_SSD",
+    "LOOP_GAINS",
+    "SsdComponent",
+    "system_ssd",
+    "fcn_loop_ssd",
+]
 
 SYSTEMS_DIR = Path(__file__).resolve().parent / "systems"
 FCN_LOOP_SSD = SYSTEMS_DIR / "CdprFcn.ssd"
@@ -113,12 +120,23 @@ def system_ssd(
     return "\n".join(lines)
 
 
+# The FCN gains of the co-simulation: the paper's K_p, K_i and p_scale (Section 4.1), K_d = 0.
+# Why no derivative: this plant's force response to a length offset has no lag at the gain
+# crossover (17.6 rad/s) and, from the cable damping eta, a first-sample spike of about 3x its
+# static gain. The paper adds K_d = 0.0063 to shape the phase of its robot's slower G(s); on this
+# plant K_d / T = 6.3 per cycle makes the 1 kHz loop diverge within 20 ms (also with a derivative
+# filter up to T_f = 0.1 s), while K_p + K_i alone give a crossover near 15 rad/s with about 85 deg
+# of phase margin, the paper's design intent. `cdpr-fcn tune` redoes Section 3.4 on this plant.
+LOOP_GAINS = {"K_p": 0.206, "K_i": 14.3, "K_d": 0.0, "p_scale": 2.0}
+
+
 def fcn_loop_ssd(m: int = 8, n: int = 6) -> str:
     """The closed loop Trajectory -> Controller <-> Plant for a robot with m cables.
 
     Trajectory.x_des -> Controller.x_des; Controller.l_cmd -> Plant.l_cmd; Plant.f ->
     Controller.f. The parameters bound here are the defaults of the paper's evaluation
-    (FCN on, the paper's gains, position actuation); the master overrides them per run.
+    (FCN on, :data:`LOOP_GAINS`, position actuation, the plant's ``table2`` model errors); the
+    master overrides them per run.
     """
     traj = SsdComponent("Trajectory", "Trajectory.fmu", outputs=_vec("x_des", 6))
     ctrl = SsdComponent(
@@ -126,14 +144,14 @@ def fcn_loop_ssd(m: int = 8, n: int = 6) -> str:
         "FcnController.fmu",
         inputs=_vec("x_des", 6) + _vec("f", m),
         outputs=_vec("l_cmd", m),
-        parameters={"enable_fcn": True, "K_p": 0.206, "K_i": 14.3, "K_d": 0.0063, "p_scale": 2.0},
+        parameters={"enable_fcn": True, **LOOP_GAINS},
     )
     plant = SsdComponent(
         "Plant",
         "CdprPlant.fmu",
         inputs=_vec("l_cmd", m),
         outputs=_vec("f", m),
-        parameters={"actuation": 0},
+        parameters={"actuation": 0, "preset": "table2"},
     )
     connections = (
         [("Trajectory", f"x_des[{i}]", "Controller", f"x_des[{i}]") for i in range(1, 7)]
