@@ -70,6 +70,7 @@ FMUS: list[FmuSpec] = [
     FmuSpec("trajectory_fmu/trajectory_fmu_slave.py", ("fmu_common", "trajectory_fmu")),
     FmuSpec("plant_fmu/cdpr_plant_fmu.py", ("fmu_common", "cdpr", "plant_fmu")),
     FmuSpec("fcn_fmu/fcn_controller_fmu.py", ("fmu_common", "cdpr", "fcn_fmu")),
+    FmuSpec("mpc_fmu/mpc_controller_fmu.py", ("fmu_common", "cdpr", "fcn_fmu", "mpc_fmu")),
 ]
 
 
