@@ -128,6 +128,8 @@ F_MEAN_COLUMNS: tuple[str, ...] = (
 
 _PADE_TOL = 1e-6  # rad: largest Pade phase error accepted below w_max
 _PADE_MAX = 20
+#: :func:`tune` refuses to design from a model that explains less than this of the variance.
+MIN_FIT_R2 = 0.5
 _BIC_MARGIN = 10.0  # a higher order must lower the BIC by this much ("very strong" evidence)
 
 
@@ -280,7 +282,8 @@ def run_step_experiment(
     The closed loop ``Trajectory -> Controller <-> Plant`` (``system``: an .ssd path or a
     :class:`sims.master.SystemSpec`, default :data:`sims.systems.FCN_LOOP_SSD`) runs with
     ``Controller.K_p = K_p``, ``K_i = K_d = 0`` (``R(s) = K_p``), the platform at rest at
-    ``position`` (m; orientation zero: ``Trajectory.x_start = x_goal``), and the external input
+    ``position`` (m; orientation zero: ``Trajectory.x_start = x_goal``, and ``Plant.x0`` if the
+    plant FMU has that initial pose parameter), and the external input
     ``Controller.f_ref(t) = f_ref0`` for ``t < t_step``, ``f_ref1`` after. ``t_step`` must leave
     the loop time to settle after the start. ``parameters`` adds or overrides master parameters
     (e.g. the plant's). Returns the recorded ``time``, ``Controller.f_ref`` and
@@ -321,6 +324,10 @@ def run_step_experiment(
     for i, v in enumerate([*pos, 0.0, 0.0, 0.0], start=1):
         params[f"Trajectory.x_start[{i}]"] = v
         params[f"Trajectory.x_goal[{i}]"] = v
+    plant = next((c for c in spec.components if c.name == "Plant"), None)
+    if plant is not None and _has_variable(fmu_dir / plant.source, "x0[1]"):
+        for i, v in enumerate([*pos, 0.0, 0.0, 0.0], start=1):  # start the plant at rest there
+            params[f"Plant.x0[{i}]"] = v
     params.update(parameters or {})
     f0, f1, ts = float(f_ref0), float(f_ref1), float(t_step)
     stop = round(t_end / step_size) * step_size
@@ -344,6 +351,12 @@ def run_step_experiment(
         source="co-simulation",
         K_p=float(K_p),
     )
+
+
+def _has_variable(fmu: Path, name: str) -> bool:
+    from fmpy import read_model_description
+
+    return any(v.name == name for v in read_model_description(str(fmu)).modelVariables)
 
 
 # --- identification -----------------------------------------------------------------------------
@@ -566,7 +579,7 @@ def fit_step_model(
         hi = hi2 + ([w_hi] if ordr == 3 else [])
         x0 = np.clip(x0, np.array(lo) + 1e-12, np.array(hi) - 1e-12)
         return optimize.least_squares(
-            resid, x0, bounds=(lo, hi), args=(ordr,), x_scale="jac", method="trf", max_nfev=2000
+            resid, x0, bounds=(lo, hi), args=(ordr,), x_scale="jac", method="trf", max_nfev=200
         )
 
     fits: dict[int, optimize.OptimizeResult] = {}
@@ -920,8 +933,15 @@ def tune(
     ``model`` (identified parameters), ``pade_order``, ``margins`` (all crossovers, Pade loop),
     ``margins_frd`` (exact-delay cross-check), ``closed_loop_stable``, ``oscillations``,
     ``warnings`` and ``paper`` (:data:`PAPER`). The free parameter: see :func:`design_pid`.
+    Raises TuningError if the fit explains less than ``MIN_FIT_R2 = 0.5`` of the variance.
     """
     model = fit_step_model(data, K_p_step, order=order)
+    if model.fit_r2 < MIN_FIT_R2:
+        raise TuningError(
+            f"M(s) does not fit the step response (R^2 = {model.fit_r2:.3f} < {MIN_FIT_R2}): "
+            "no design from it. Is the P-only loop unstable (lower K_p of the experiment) or "
+            "the response not a step response of a low-order system?"
+        )
     design = design_pid(
         model, w_gc, phi_m, K_i=K_i, K_d=K_d, gain_margin_db=gain_margin_db, w_pc=w_pc
     )
@@ -934,6 +954,15 @@ def tune(
         )
     if model.fit_r2 < 0.95:
         notes.append(f"poor fit of M(s): R^2 = {model.fit_r2:.3f}")
+    d = data.uniform()
+    k = d.step_index
+    pre = d.f_mean[max(0, k // 2) : k]
+    jump = abs(model.K * (d.f_ref[-1] - d.f_ref[0]))
+    if pre.size > 1 and jump > 0.0 and float(np.std(pre)) > 0.05 * jump:
+        notes.append(
+            f"the mean force is not at rest before the step (std {float(np.std(pre)):.3g} N "
+            f"against a response of {jump:.3g} N)"
+        )
     m = design.margins
     return {
         "K_p": design.K_p,

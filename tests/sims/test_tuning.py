@@ -235,6 +235,14 @@ def test_tune_result_keys(data2):
     assert res["paper"]["K_p"] == 0.206
 
 
+def test_no_design_from_a_model_that_does_not_fit():
+    t = np.arange(1000) * 1e-3
+    noise = np.random.default_rng(7).standard_normal(t.size)
+    d = StepData(t, np.where(t >= 0.3, 20.0, 15.0), 17.0 + noise, "noise", 0.5)
+    with pytest.raises(TuningError, match="does not fit"):
+        tune(d)
+
+
 # --- CSV ----------------------------------------------------------------------------------------
 
 
