@@ -52,6 +52,7 @@ __all__ = ["HilServer", "serve"]
 LOG = logging.getLogger("sims.hil.server")
 HELLO_TIMEOUT_S = 10.0  # a connection must send HELLO within this time
 IDLE_TIMEOUT_S = 300.0  # and then a frame at least this often
+BUSY_GRACE_S = 0.5  # a new connection waits this long for the previous session to end
 
 
 class _Refused(Exception):
@@ -110,12 +111,7 @@ class HilServer:
         self.codec = P.StepCodec(self.interface.n_inputs, self.interface.n_outputs)
         self._workdir = tempfile.mkdtemp(prefix="cdpr-fcn-hil-serve-")
         self._unzip = extract(str(self.fmu_path), unzipdir=self._workdir)
-        self._slave = FMU2Slave(
-            guid=self.md.guid,
-            unzipDirectory=self._unzip,
-            modelIdentifier=self.md.coSimulation.modelIdentifier,
-            instanceName=self.md.modelName,
-        )
+        self._slave: FMU2Slave | None = None
         self._messages: list[tuple[int, str]] = []
         self._callbacks = self._make_callbacks()
         self._listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
@@ -175,6 +171,9 @@ class HilServer:
                     break
                 raise
             peer = f"{addr[0]}:{addr[1]}"
+            if self._session_thread is not None:
+                # a session that just ended may still be freeing its FMU: give it a moment
+                self._session_thread.join(timeout=BUSY_GRACE_S)
             if self._session_thread is not None and self._session_thread.is_alive():
                 LOG.warning("refused %s: busy with another system", peer)
                 self._refuse(conn, P.ErrorCode.BUSY, "this peer serves one system at a time")
@@ -210,14 +209,17 @@ class HilServer:
         self.close()
 
     @staticmethod
-    def _refuse(conn: socket.socket, code: int, message: str, seq: int = 0) -> None:
+    def _send_error(conn: socket.socket, code: int, message: str, seq: int = 0) -> None:
         try:
             conn.settimeout(1.0)
             conn.sendall(P.encode_frame(P.ERROR, seq, P.encode_error(code, message)))
         except OSError:
             pass
-        finally:
-            conn.close()
+
+    @classmethod
+    def _refuse(cls, conn: socket.socket, code: int, message: str, seq: int = 0) -> None:
+        cls._send_error(conn, code, message, seq)
+        conn.close()
 
     # --- FMU callbacks -----------------------------------------------------------------------
 
@@ -262,7 +264,14 @@ class HilServer:
             hello = P.decode_hello(frame.payload)
             self._check_hello(hello)
             self._messages.clear()
-            self._slave.instantiate(callbacks=self._callbacks, loggingOn=False)
+            # a fresh FMU2Slave per session: fmpy's freeInstance also unloads the library
+            self._slave = FMU2Slave(
+                guid=self.md.guid,
+                unzipDirectory=self._unzip,
+                modelIdentifier=self.md.coSimulation.modelIdentifier,
+                instanceName=self.md.modelName,
+            )
+            self._slave.instantiate(callbacks=self._callbacks, loggingOn=True)
             instantiated = True
             blocks = self._start(hello)
             reader.limits.pop(P.HELLO)
@@ -279,17 +288,17 @@ class HilServer:
             LOG.info("%s: BYE after %d steps in %.3f s", peer, steps, time.monotonic() - t0)
         except _Refused as exc:
             LOG.warning("%s: refused: %s: %s", peer, P.ErrorCode.name(exc.code), exc)
-            self._refuse(conn, exc.code, str(exc), exc.seq)
+            self._send_error(conn, exc.code, str(exc), exc.seq)
         except P.ProtocolError as exc:
             LOG.warning("%s: refused: %s", peer, exc)
-            self._refuse(conn, exc.code, exc.args[0], exc.seq)
+            self._send_error(conn, exc.code, exc.args[0], exc.seq)
         except P.PeerError as exc:
             LOG.warning("%s: the master reported an error: %s", peer, exc)
         except (ConnectionError, OSError) as exc:
             LOG.warning("%s: connection lost: %s", peer, exc)
         except Exception as exc:  # a bug must not take the server down
             LOG.exception("%s: internal error", peer)
-            self._refuse(conn, P.ErrorCode.INTERNAL, f"{type(exc).__name__}: {exc}")
+            self._send_error(conn, P.ErrorCode.INTERNAL, f"{type(exc).__name__}: {exc}")
         finally:
             if instantiated:
                 try:
