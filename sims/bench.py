@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import os
 import platform
+import tempfile
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 
@@ -75,10 +77,103 @@ def bench_fcn_step(cycles: int) -> dict[str, float]:
     }
 
 
-# name -> function(cycles) returning a dict of results; later issues add the plant, the MPC and
-# the co-simulation here
+def _fmus() -> Path:
+    """The project's FMUs, built once per process into a temp dir (benchmarks time the code of
+    this checkout, not whatever an earlier build left in build/fmus)."""
+    if not _BUILT:
+        from sims.build import build_all
+
+        out = Path(tempfile.mkdtemp(prefix="cdpr-fcn-bench-"))
+        build_all(out)
+        _BUILT.append(out)
+    return _BUILT[0]
+
+
+_BUILT: list[Path] = []
+
+
+def bench_plant_step(cycles: int) -> dict[str, float]:
+    """One 1 ms doStep of CdprPlant.fmu through fmpy (inputs set, outputs read), while moving.
+
+    The command is the nominal IK of r(t) = 0.09 (1 - cos(2 pi t / T)) x, T = 0.565 s: back and
+    forth between r0 and r2 with 1 m/s peak speed.
+    """
+    from fmpy import read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    from cdpr import inverse_kinematics, ipanema_mini
+    from sims.master import _extracted
+
+    robot = ipanema_mini()
+    fmu = _fmus() / "CdprPlant.fmu"
+    md = read_model_description(str(fmu))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    slave = FMU2Slave(
+        guid=md.guid,
+        unzipDirectory=_extracted(fmu),
+        modelIdentifier=md.coSimulation.modelIdentifier,
+        instanceName="bench",
+    )
+    slave.instantiate()
+    slave.setupExperiment(startTime=0.0)
+    slave.enterInitializationMode()
+    slave.exitInitializationMode()
+    T, h = 0.565, 1e-3
+    period = int(round(T / h))
+    l_cmd = np.empty((period, robot.m))
+    for k in range(period):
+        x = np.zeros(6)
+        x[0] = 0.09 * (1.0 - np.cos(2.0 * np.pi * k * h / T))
+        l_cmd[k] = inverse_kinematics(robot, x, "pulley").l
+    l_vr = [vr[f"l_cmd[{i}]"] for i in range(1, robot.m + 1)]
+    out_vr = [v.valueReference for v in md.modelVariables if v.causality == "output"]
+
+    def step(k: int) -> None:
+        slave.setReal(l_vr, l_cmd[k % period].tolist())
+        slave.doStep(k * h, h)
+        slave.getReal(out_vr)
+
+    try:
+        t = _timed(step, cycles, warmup=period)
+    finally:
+        slave.terminate()
+        slave.freeInstance()
+    return {
+        "plant_step_us": round(float(np.median(t)), 2),
+        "plant_step_p99_us": round(float(np.percentile(t, 99)), 2),
+    }
+
+
+def bench_cosim(cycles: int) -> dict[str, float]:
+    """Real-time factor of the closed loop Trajectory + FcnController + CdprPlant in the master.
+
+    Simulated seconds per wall second for r0 -> r3 at 1 m/s, then rest (at least 2 s).
+    """
+    from sims.master import simulate
+    from sims.systems import FCN_LOOP_SSD
+
+    stop = max(2.0, round(cycles * 1e-3 / 5, 3))
+    params = {"Trajectory.t_start": 0.2, "Trajectory.v_max": 1.0}
+    simulate(FCN_LOOP_SSD, _fmus(), 0.05, 1e-3, parameters=params, progress=False)  # warm-up
+    t0 = time.perf_counter()
+    simulate(FCN_LOOP_SSD, _fmus(), stop, 1e-3, parameters=params, progress=False)
+    wall = time.perf_counter() - t0
+    return {"cosim_rtf": round(stop / wall, 3), "cosim_sim_s": stop}
+
+
+def bench_mpc(cycles: int) -> dict[str, float]:
+    """One full MpcController cycle at the default and other horizons (mpc_fmu.bench)."""
+    from mpc_fmu.bench import bench_mpc_step
+
+    return bench_mpc_step(cycles)
+
+
+# name -> function(cycles) returning a dict of results
 BENCHMARKS: dict[str, Callable[[int], dict[str, float]]] = {
     "fcn": bench_fcn_step,
+    "mpc": bench_mpc,
+    "plant": bench_plant_step,
+    "cosim": bench_cosim,
 }
 
 
@@ -93,5 +188,8 @@ def run_bench(cycles: int = 10_000, only: list[str] | None = None) -> dict[str, 
     result: dict[str, object] = {"cycles": cycles}
     for name in names:
         result.update(BENCHMARKS[name](cycles))
+    if "fcn_step_us" in result and "mpc_step_us" in result:
+        # FCN and MPC timed by the same harness in this one process
+        result["fcn_mpc_cost_ratio"] = round(result["fcn_step_us"] / result["mpc_step_us"], 4)
     result["machine"] = machine_info()
     return result

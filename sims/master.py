@@ -374,9 +374,36 @@ def simulate(
         for name, inst in instances.items():
             try:
                 inst.slave.enterInitializationMode()
-                inst.slave.exitInitializationMode()
             except Exception as exc:
                 raise fail(name, "initialization", exc) from None
+        # Leave initialization component by component along the connections, each after its
+        # inputs were set from the initial outputs of those already initialized: the
+        # controller's first command is then the one for the trajectory's start pose, not for
+        # its inputs' start values (which would kick the plant at t = 0).
+        pending, done = list(instances), set()
+        while pending:
+            ready = [c for c in pending if all(r[0] in done for r in routes if r[2] == c)]
+            name = (ready or pending)[0]
+            for sc, si, ec, ei in routes:
+                if ec == name and sc in done:
+                    ins[ec].values[ei] = outs[sc].values[si]
+            for key, comp, idx in ext_targets:
+                if comp == name:
+                    ins[comp].values[idx] = ext[key](0.0)
+            try:
+                if name in ins:
+                    blk = ins[name]
+                    if blk.set(blk.component, blk.vr, blk.n, blk.buf) > 1:
+                        raise RuntimeError("fmi2SetReal failed")
+                instances[name].slave.exitInitializationMode()
+                if name in outs:
+                    blk = outs[name]
+                    if blk.get(blk.component, blk.vr, blk.n, blk.buf) > 1:
+                        raise RuntimeError("fmi2GetReal failed")
+            except Exception as exc:
+                raise fail(name, "initialization", exc) from None
+            pending.remove(name)
+            done.add(name)
 
         data = np.empty((n_steps + 1, 1 + len(record_keys)))
         order = list(instances)

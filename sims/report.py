@@ -1,0 +1,259 @@
+"""``cdpr-fcn reproduce``: the paper's evaluation (Section 4) in simulation, and ``report.md``.
+
+Runs the disturbance experiment at r0, r1, r2 (Table 2, Figure 7) and the three trajectories at
+0, 1/3, 2/3 and 1 m/s (Figure 8) for the IK and the FCN controller, writes every run's CSV and
+JSON summary, the figures as PNG, and ``report.md`` with the tables next to the paper's numbers.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sims.master import Result
+from sims.scenarios import Settings, disturbance, trajectory
+
+__all__ = ["PAPER_TABLE2", "SPEEDS", "TARGETS", "reproduce"]
+
+# Table 2 of the paper (measured on the IPAnema Mini): (f_mean, f_mean_w, p, p_w, dr_mm)
+PAPER_TABLE2 = {
+    ("r0", "ik"): (17.32, 16.87, 1.0, 1.0, 0.312),
+    ("r0", "fcn"): (17.49, 17.89, 1.0, 1.0, 0.313),
+    ("r1", "ik"): (12.66, 13.14, 15.37, 19.57, 0.954),
+    ("r1", "fcn"): (14.76, 15.47, 6.1, 15.87, 0.427),
+    ("r2", "ik"): (28.68, 27.84, 27.48, 33.96, 0.316),
+    ("r2", "fcn"): (16.83, 17.1, 1.0, 5.36, 0.355),
+}
+POSITIONS = ("r0", "r1", "r2")
+TARGETS = ("r1", "r2", "r3")
+SPEEDS = (0.0, 1 / 3, 2 / 3, 1.0)
+CONTROLLERS = ("ik", "fcn")
+
+
+def _plt() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _figure7(results: dict[str, Result], t_place: float, path: Path) -> None:
+    """Figure 7 analogue at r0: forces with their mean, |alpha|, |beta|, Delta r, Delta g_xyz."""
+    plt = _plt()
+    fig, ax = plt.subplots(4, 1, figsize=(8, 10), sharex=True)
+    colours = {"ik": "tab:blue", "fcn": "tab:red"}
+    for ctrl, res in results.items():
+        t, f = res.time, res.vector("Plant", "f")
+        c = colours[ctrl]
+        ax[0].plot(t, f, color=c, lw=0.4, alpha=0.5)
+        ax[0].plot(t, f.mean(axis=1), color=c, lw=2.0, label=f"{ctrl.upper()} mean")
+        if ctrl == "fcn":
+            ax[1].plot(t, res["Controller.alpha_norm"], color="tab:red", label="|alpha| (FCN)")
+            ax[1].plot(t, res["Controller.beta_norm"], color="tab:orange", label="|beta| (FCN)")
+        r = res.vector("Plant", "r")
+        k0 = int(np.searchsorted(t, t_place)) - 1
+        ax[2].plot(t, np.linalg.norm(r - r[k0], axis=1) * 1e3, color=c, label=ctrl.upper())
+        g = res.vector("Plant", "g_xyz")
+        for j, ls in zip(range(3), ("-", "--", ":"), strict=True):
+            ax[3].plot(t, g[:, j] - g[k0, j], color=c, ls=ls, label=f"{ctrl.upper()} g_{'xyz'[j]}")
+    ax[0].axhline(17.5, color="k", lw=0.8, ls="--", label="f_ref")
+    ax[0].set_ylabel("cable forces [N]")
+    ax[1].set_ylabel("[N]")
+    ax[2].set_ylabel("|Delta r| [mm]")
+    ax[3].set_ylabel("Delta g_xyz [N]")
+    ax[3].set_xlabel("time [s]")
+    for a in ax:
+        a.legend(fontsize=7, loc="upper right")
+        a.grid(alpha=0.3)
+    fig.suptitle("Disturbance rejection at r0 (2.916 kg placed and removed): Figure 7 analogue")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _figure8(runs: dict[tuple[str, float, str], dict[str, Any]], path: Path) -> None:
+    """Figure 8 analogue: mean force, p, |alpha|, |beta| against distance along each line."""
+    plt = _plt()
+    fig, ax = plt.subplots(4, 3, figsize=(14, 11), sharex="col")
+    styles = {0.0: ":", 1 / 3: "-.", 2 / 3: "--", 1.0: "-"}
+    colours = {"ik": "tab:blue", "fcn": "tab:red"}
+    for col, target in enumerate(TARGETS):
+        for (tg, speed, ctrl), run in runs.items():
+            if tg != target:
+                continue
+            s, data = run["s_mm"], run["series"]
+            label = f"{ctrl.upper()} {speed:.2g} m/s"
+            for row, key in enumerate(("f_mean", "p", "alpha_norm", "beta_norm")):
+                if ctrl == "ik" and key in ("alpha_norm", "beta_norm") and row == 3:
+                    continue
+                ax[row, col].plot(
+                    s, data[key], color=colours[ctrl], ls=styles[speed], lw=1.2, label=label
+                )
+        ax[0, col].axhline(17.5, color="k", lw=0.8)
+        ax[0, col].set_title(f"r0 -> {target}")
+        ax[3, col].set_xlabel("distance along the line [mm] (after the stop: at the end)")
+    for row, name in enumerate(("mean force [N]", "p (Eq. 12)", "|alpha| [N]", "|beta| [N]")):
+        ax[row, 0].set_ylabel(name)
+    ax[0, 2].legend(fontsize=6, ncol=2)
+    for a in ax.flat:
+        a.grid(alpha=0.3)
+    fig.suptitle("Workspace investigation: Figure 8 analogue (dynamic runs include 1 s after stop)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _series(summary: dict[str, Any], res: Result) -> dict[str, Any]:
+    """Per-sample series for Figure 8: distance along the line and the four quantities."""
+    if summary["speed"] == 0.0:
+        rows = summary["poses"]
+        return {
+            "s_mm": np.array([r["s_mm"] for r in rows]),
+            "series": {
+                k: np.array([r[k] for r in rows])
+                for k in ("f_mean", "p", "alpha_norm", "beta_norm")
+            },
+        }
+    f = res.vector("Plant", "f")
+    p = 1.0 + 2.0 * np.maximum(0.0, np.maximum(f.max(axis=1) - 25.0, 10.0 - f.min(axis=1)))
+    return {
+        "s_mm": res["Trajectory.s"] * 1e3,
+        "series": {
+            "f_mean": f.mean(axis=1),
+            "p": p,
+            "alpha_norm": res["Controller.alpha_norm"],
+            "beta_norm": res["Controller.beta_norm"],
+        },
+    }
+
+
+def _fmt(v: Any, digits: int = 2) -> str:
+    if v is None:
+        return "–"
+    if isinstance(v, float):
+        return f"{v:.{digits}f}"
+    return str(v)
+
+
+def reproduce(
+    out_dir: Path,
+    settings: Settings | None = None,
+    *,
+    speeds: tuple[float, ...] = SPEEDS,
+    log: Any = print,
+) -> dict[str, Any]:
+    """Run the whole evaluation into ``out_dir``; returns the summary (also ``summary.json``)."""
+    settings = settings or Settings()
+    out_dir = Path(out_dir)
+    runs_dir = out_dir / "runs"
+    runs_dir.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    table2: dict[tuple[str, str], dict[str, Any]] = {}
+    fig7: dict[str, Result] = {}
+    for pos in POSITIONS:
+        for ctrl in CONTROLLERS:
+            summary, res = disturbance(pos, ctrl, settings, out_dir=runs_dir)
+            table2[(pos, ctrl)] = summary
+            if pos == "r0":
+                fig7[ctrl] = res
+            log(
+                f"disturbance {pos} {ctrl}: f_mean {summary['f_mean']:.2f} N, "
+                f"f_mean_w {summary['f_mean_w']:.2f} N, p {summary['p']:.2f}, "
+                f"p_w {summary['p_w']:.2f}, dr {summary['dr_mm']:.3f} mm"
+            )
+    _figure7(fig7, 3.0, out_dir / "figure7_disturbance_r0.png")
+    traj: dict[tuple[str, float, str], dict[str, Any]] = {}
+    fig8: dict[tuple[str, float, str], dict[str, Any]] = {}
+    for target in TARGETS:
+        for speed in speeds:
+            for ctrl in CONTROLLERS:
+                summary, res = trajectory(target, speed, ctrl, settings, out_dir=runs_dir)
+                traj[(target, speed, ctrl)] = summary
+                fig8[(target, speed, ctrl)] = _series(summary, res)
+                log(
+                    f"trajectory {target} {speed:.2f} m/s {ctrl}: f_dev_mean "
+                    f"{summary['f_dev_mean']:.2f} N, p_mean {summary['p_mean']:.2f}, "
+                    f"p_max {summary['p_max']:.2f}"
+                )
+    _figure8(fig8, out_dir / "figure8_trajectories.png")
+    wall = time.perf_counter() - t0
+    summary = {
+        "table2": [dict(v, paper=PAPER_TABLE2[k]) for k, v in table2.items()],
+        "trajectories": [{k: v for k, v in s.items() if k != "poses"} for s in traj.values()],
+        "reproduce_wall_s": wall,
+    }
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    _write_report(out_dir, table2, traj, wall, settings)
+    return summary
+
+
+def _write_report(
+    out_dir: Path,
+    table2: dict[tuple[str, str], dict[str, Any]],
+    traj: dict[tuple[str, float, str], dict[str, Any]],
+    wall: float,
+    settings: Settings,
+) -> None:
+    lines = [
+        "# cdpr-fcn: the paper's evaluation in simulation",
+        "",
+        "Generated by `cdpr-fcn reproduce`. Plant: `CdprPlant.fmu` with the model-error preset "
+        f"`{settings.preset}`; controllers: `FcnController.fmu` with `enable_fcn` false (IK) or "
+        "true (FCN); closed loop `sims/systems/CdprFcn.ssd` at 1 ms (Jacobi ordering: the "
+        "controller sees the forces measured in the previous cycle). "
+        f"Whole evaluation: {wall:.0f} s wall time.",
+        "",
+        "## Disturbance rejection (Table 2 analogue)",
+        "",
+        "2.916 kg placed on the platform (ramped over 0.3 s) at t = 3 s, removed at t = 7 s. "
+        "Stationary values are averaged over the 0.5 s before placing / removing.",
+        "",
+        "| position | method | f_mean [N] | f_mean_w [N] | p | p_w | dr [mm] | alpha settles [s] "
+        "| paper: f_mean | f_mean_w | p | p_w | dr [mm] |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for (pos, ctrl), s in table2.items():
+        pf = PAPER_TABLE2[(pos, ctrl)]
+        lines.append(
+            f"| {pos} | {ctrl.upper()} | {_fmt(s['f_mean'])} | {_fmt(s['f_mean_w'])} | "
+            f"{_fmt(s['p'])} | {_fmt(s['p_w'])} | {_fmt(s['dr_mm'], 3)} | "
+            f"{_fmt(s['alpha_settle_s'])} | {pf[0]} | {pf[1]} | {pf[2]} | {pf[3]} | {pf[4]} |"
+        )
+    lines += [
+        "",
+        "![Figure 7 analogue](figure7_disturbance_r0.png)",
+        "",
+        "## Workspace investigation (Figure 8 analogue)",
+        "",
+        "From r0 to r1, r2, r3 (Eq. 21) at peak speed v (0: 50 poses, each measured at a "
+        "stationary state), 27 m/s² peak acceleration, then 1 s at rest. f_dev_mean: mean over "
+        "the motion of |mean force − f_ref|; p over the motion (Eq. 12); alpha settles: after "
+        "the stop, until |alpha| stays below 5 % of its peak.",
+        "",
+        "| target | v [m/s] | method | f_dev_mean [N] | p_mean | p_max | pos. error max [mm] "
+        "| alpha settles [s] |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for (target, speed, ctrl), s in traj.items():
+        lines.append(
+            f"| {target} | {speed:.2f} | {ctrl.upper()} | {_fmt(s['f_dev_mean'])} | "
+            f"{_fmt(s['p_mean'])} | {_fmt(s['p_max'])} | {_fmt(s['pos_err_max_mm'])} | "
+            f"{_fmt(s['alpha_settle_s'])} |"
+        )
+    lines += [
+        "",
+        "![Figure 8 analogue](figure8_trajectories.png)",
+        "",
+        "The paper reports (Figure 8, Section 4.4) that FCN keeps the mean force closer to f_ref "
+        "and p closer to 1 than IK on all three trajectories at every speed, that |alpha| "
+        "returns to 0 about half a second after the stop, and that the IK behaviour is nearly "
+        "the same for all three dynamic speeds.",
+        "",
+    ]
+    (out_dir / "report.md").write_text("\n".join(lines))

@@ -1,0 +1,351 @@
+"""The paper's experiments (Section 4) as co-simulations of ``sims/systems/CdprFcn.ssd``.
+
+``disturbance``: Section 4.3 / Table 2 / Figure 7. ``trajectory``: Section 4.4 / Figure 8
+(``speed = 0``: the static case, 50 poses along the line, each measured at a stationary state).
+
+Every run uses the plant's model-error preset ``table2`` unless told otherwise, so that the
+plain IK controller shows the force drift that motivates the FCN method.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cdpr import POSITIONS
+from fcn_fmu.algorithm import force_limit_violation
+from sims.master import Result, SystemSpec, read_ssd, simulate, write_csv
+from sims.systems import FCN_LOOP_SSD
+from trajectory_fmu.profile import DEFAULT_A_MAX, PointToPoint
+
+__all__ = [
+    "PAYLOAD_MASS",
+    "Settings",
+    "disturbance",
+    "trajectory",
+    "static_line",
+    "settle_time",
+    "CONTROLLERS",
+]
+
+PAYLOAD_MASS = 2.916  # kg, Section 4.3
+CONTROLLERS = ("ik", "fcn")
+DEFAULT_FMU_DIR = Path("build/fmus")
+
+
+@dataclass
+class Settings:
+    """What every run shares: FMUs, plant preset, step, and extra parameter overrides."""
+
+    fmu_dir: Path = DEFAULT_FMU_DIR
+    preset: str = "table2"
+    step: float = 1e-3
+    parameters: dict[str, Any] = field(default_factory=dict)
+    progress: bool | None = None
+    system: Path = FCN_LOOP_SSD
+
+
+def _pose(name_or_xyz: str | tuple[float, float, float]) -> np.ndarray:
+    xyz = POSITIONS[name_or_xyz] if isinstance(name_or_xyz, str) else name_or_xyz
+    return np.array([*xyz, 0.0, 0.0, 0.0])
+
+
+def _params(settings: Settings, controller: str, x_start: np.ndarray) -> dict[str, Any]:
+    if controller not in CONTROLLERS:
+        raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
+    p: dict[str, Any] = {
+        "Controller.enable_fcn": controller == "fcn",
+        "Plant.preset": settings.preset,
+    }
+    for i, v in enumerate(x_start, start=1):
+        p[f"Plant.x0[{i}]"] = float(v)
+        p[f"Trajectory.x_start[{i}]"] = float(v)
+    p.update(settings.parameters)
+    return p
+
+
+def _run(
+    settings: Settings,
+    params: dict[str, Any],
+    stop_time: float,
+    inputs: dict | None = None,
+    system: SystemSpec | None = None,
+) -> tuple[Result, float]:
+    spec = system if system is not None else read_ssd(settings.system)
+    t0 = time.perf_counter()
+    res = simulate(
+        spec,
+        settings.fmu_dir,
+        stop_time,
+        settings.step,
+        parameters=params,
+        inputs=inputs,
+        progress=settings.progress,
+    )
+    return res, time.perf_counter() - t0
+
+
+def settle_time(
+    t: np.ndarray,
+    signal: np.ndarray,
+    t_event: float,
+    frac: float = 0.05,
+    t_end: float | None = None,
+) -> float | None:
+    """Time after ``t_event`` until ``signal`` stays below ``frac`` of its peak after the event.
+
+    Only samples in [t_event, t_end) count (t_end: the next event, e.g. removing the weight).
+    None if it never settles within them.
+    """
+    after = (t >= t_event) & (t < (np.inf if t_end is None else t_end))
+    ts, ys = t[after], np.abs(signal[after])
+    if ys.size == 0:
+        return None
+    peak = ys.max()
+    if peak == 0.0:
+        return 0.0
+    above = np.flatnonzero(ys >= frac * peak)
+    last = above[-1]
+    if last == ys.size - 1:
+        return None
+    return float(ts[last + 1] - t_event)
+
+
+def _window(res: Result, t0: float, t1: float) -> np.ndarray:
+    t = res.time
+    return (t >= t0) & (t < t1)
+
+
+def _stationary(res: Result, t0: float, t1: float) -> dict[str, float]:
+    """Mean force (Eq. 20), p (Eq. 12) and platform position over a stationary window."""
+    w = _window(res, t0, t1)
+    f = res.vector("Plant", "f")[w].mean(axis=0)
+    r = res.vector("Plant", "r")[w].mean(axis=0)
+    return {"f": f, "r": r}
+
+
+def _p(f: np.ndarray, f_min: float = 10.0, f_max: float = 25.0, p_scale: float = 2.0) -> float:
+    return 1.0 + p_scale * force_limit_violation(f, f_min, f_max)
+
+
+def _save(out_dir: Path | None, name: str, res: Result, summary: dict[str, Any]) -> None:
+    if out_dir is None:
+        return
+    out_dir = Path(out_dir)
+    write_csv(res, out_dir / f"{name}.csv")
+    (out_dir / f"{name}.json").write_text(json.dumps(summary, indent=2) + "\n")
+
+
+def disturbance(
+    position: str,
+    controller: str,
+    settings: Settings | None = None,
+    *,
+    t_place: float = 3.0,
+    t_hold: float = 4.0,
+    t_after: float = 2.0,
+    ramp: float = 0.3,
+    window: float = 0.5,
+    mass: float = PAYLOAD_MASS,
+    out_dir: Path | None = None,
+) -> tuple[dict[str, Any], Result]:
+    """Section 4.3: hold the pose, settle, place ``mass`` on the platform, settle, remove it.
+
+    The weight is ramped on and off linearly over ``ramp`` seconds, as a hand would place it.
+    Summary (Table 2's columns): ``f_mean``, ``f_mean_w`` (mean force before / with the weight,
+    averaged over the ``window`` seconds before placing / removing), ``p``, ``p_w`` (Eq. 12 of
+    those mean forces), ``dr_mm`` (platform displacement by the weight), ``alpha_settle_s``
+    (after placing the weight, until |alpha| stays below 5 % of its peak; None for IK).
+    """
+    settings = settings or Settings()
+    x = _pose(position)
+    params = _params(settings, controller, x)
+    for i, v in enumerate(x, start=1):
+        params[f"Trajectory.x_goal[{i}]"] = float(v)
+    t_remove = t_place + t_hold
+    stop = t_remove + t_after
+
+    def payload(t: float) -> float:
+        on = min(max((t - t_place) / ramp, 0.0), 1.0)
+        off = min(max((t - t_remove) / ramp, 0.0), 1.0)
+        return mass * (on - off)
+
+    res, wall = _run(settings, params, stop, inputs={"Plant.payload_mass": payload})
+    before = _stationary(res, t_place - window, t_place)
+    loaded = _stationary(res, t_remove - window, t_remove)
+    summary = {
+        "experiment": "disturbance",
+        "position": position,
+        "controller": controller,
+        "f_mean": float(before["f"].mean()),
+        "f_mean_w": float(loaded["f"].mean()),
+        "p": _p(before["f"]),
+        "p_w": _p(loaded["f"]),
+        "dr_mm": float(np.linalg.norm(loaded["r"] - before["r"]) * 1e3),
+        "alpha_settle_s": (
+            settle_time(res.time, res["Controller.alpha_norm"], t_place, t_end=t_remove)
+            if controller == "fcn"
+            else None
+        ),
+        "sim_s": stop,
+        "wall_s": wall,
+    }
+    _save(out_dir, f"disturbance_{position}_{controller}", res, summary)
+    return summary, res
+
+
+def trajectory(
+    target: str,
+    speed: float,
+    controller: str,
+    settings: Settings | None = None,
+    *,
+    t_start: float = 0.5,
+    t_after: float = 1.0,
+    a_max: float = DEFAULT_A_MAX,
+    out_dir: Path | None = None,
+) -> tuple[dict[str, Any], Result]:
+    """Section 4.4: from r0 to ``target`` at peak ``speed`` (m/s), then rest ``t_after`` s.
+
+    ``speed == 0`` is the static case (:func:`static_line`). Summary: ``f_dev_mean`` (mean over
+    the motion of |mean force - f_ref|), ``p_mean``, ``p_max`` (Eq. 12 over the motion),
+    ``pos_err_max_mm`` (platform vs desired position, whole run), ``alpha_settle_s`` (after the
+    stop), ``sim_s``, ``wall_s``.
+    """
+    if speed == 0:
+        return static_line(target, controller, settings, out_dir=out_dir)
+    if speed < 0:
+        raise ValueError(f"speed must be >= 0 m/s, got {speed}")
+    settings = settings or Settings()
+    x0, x1 = _pose("r0"), _pose(target)
+    profile = PointToPoint(x0, x1, speed, a_max, t_start)
+    params = _params(settings, controller, x0)
+    for i, v in enumerate(x1, start=1):
+        params[f"Trajectory.x_goal[{i}]"] = float(v)
+    params.update(
+        {
+            "Trajectory.v_max": float(speed),
+            "Trajectory.a_max": float(a_max),
+            "Trajectory.t_start": float(t_start),
+        }
+    )
+    params.update(settings.parameters)
+    t_stop = profile.t_end
+    stop = float(np.ceil((t_stop + t_after) / settings.step) * settings.step)
+    res, wall = _run(settings, params, stop)
+    summary = _motion_summary(res, t_start, t_stop, controller)
+    summary.update(
+        {
+            "experiment": "trajectory",
+            "target": target,
+            "speed": speed,
+            "controller": controller,
+            "sim_s": stop,
+            "wall_s": wall,
+        }
+    )
+    _save(out_dir, f"trajectory_{target}_{speed:g}_{controller}", res, summary)
+    return summary, res
+
+
+def _motion_summary(
+    res: Result, t_start: float, t_stop: float, controller: str, f_ref: float = 17.5
+) -> dict[str, Any]:
+    t = res.time
+    f = res.vector("Plant", "f")
+    p = 1.0 + 2.0 * np.maximum(0.0, np.maximum(f.max(axis=1) - 25.0, 10.0 - f.min(axis=1)))
+    motion = (t >= t_start) & (t <= t_stop)
+    r = res.vector("Plant", "r")
+    r_des = res.vector("Trajectory", "x_des")[:, :3]
+    return {
+        "f_dev_mean": float(np.abs(f[motion].mean(axis=1) - f_ref).mean()),
+        "p_mean": float(p[motion].mean()),
+        "p_max": float(p[motion].max()),
+        "pos_err_max_mm": float(np.linalg.norm(r - r_des, axis=1).max() * 1e3),
+        "alpha_settle_s": (
+            settle_time(t, res["Controller.alpha_norm"], t_stop) if controller == "fcn" else None
+        ),
+    }
+
+
+def static_line(
+    target: str,
+    controller: str,
+    settings: Settings | None = None,
+    *,
+    n_poses: int = 50,
+    ramp: float = 0.1,
+    hold: float = 0.5,
+    window: float = 0.05,
+    out_dir: Path | None = None,
+) -> tuple[dict[str, Any], Result]:
+    """The static case of Section 4.4: ``n_poses`` poses on the line r0 -> target.
+
+    The desired pose moves to each pose on a short linear ramp, then holds; each pose is
+    measured (mean force, p, |alpha|, |beta|) over the last ``window`` seconds of its hold.
+    The trajectory component is left out and the controller's x_des is driven directly.
+    """
+    settings = settings or Settings()
+    x0, x1 = _pose("r0"), _pose(target)
+    spec = read_ssd(settings.system)
+    spec = replace(
+        spec,
+        components=[c for c in spec.components if c.name != "Trajectory"],
+        connections=[c for c in spec.connections if "Trajectory" not in (c.start[0], c.end[0])],
+    )
+    params = {
+        k: v
+        for k, v in _params(settings, controller, x0).items()
+        if not k.startswith("Trajectory.")
+    }
+    period = ramp + hold
+    stop = float(np.ceil(n_poses * period / settings.step) * settings.step)
+    s_points = np.linspace(0.0, 1.0, n_poses)
+
+    def s_of(t: float) -> float:
+        k = min(int(t // period), n_poses - 1)
+        prev = s_points[k - 1] if k > 0 else 0.0
+        frac = min((t - k * period) / ramp, 1.0)
+        return prev + frac * (s_points[k] - prev)
+
+    inputs = {
+        f"Controller.x_des[{i + 1}]": (lambda t, i=i: x0[i] + s_of(t) * (x1[i] - x0[i]))
+        for i in range(6)
+    }
+    res, wall = _run(settings, params, stop, inputs=inputs, system=spec)
+    t = res.time
+    rows = []
+    length = float(np.linalg.norm(x1[:3] - x0[:3]))
+    for k in range(n_poses):
+        w = (t >= (k + 1) * period - window) & (t < (k + 1) * period)
+        f = res.vector("Plant", "f")[w].mean(axis=0)
+        rows.append(
+            {
+                "s_mm": float(s_points[k] * length * 1e3),
+                "f_mean": float(f.mean()),
+                "p": _p(f),
+                "alpha_norm": float(res["Controller.alpha_norm"][w].mean()),
+                "beta_norm": float(res["Controller.beta_norm"][w].mean()),
+            }
+        )
+    summary = {
+        "experiment": "trajectory",
+        "target": target,
+        "speed": 0.0,
+        "controller": controller,
+        "f_dev_mean": float(np.mean([abs(r["f_mean"] - 17.5) for r in rows])),
+        "p_mean": float(np.mean([r["p"] for r in rows])),
+        "p_max": float(max(r["p"] for r in rows)),
+        "pos_err_max_mm": None,
+        "alpha_settle_s": None,
+        "poses": rows,
+        "sim_s": stop,
+        "wall_s": wall,
+    }
+    _save(out_dir, f"trajectory_{target}_0_{controller}", res, summary)
+    return summary, res
