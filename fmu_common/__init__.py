@@ -10,6 +10,24 @@ This package is bundled into each FMU's ``resources/`` folder; it must only impo
 library, numpy and pythonfmu.
 """
 
-from .slave import FmuSlave, SampleTimeError, check_finite
+from .slave import (
+    ERROR_CODE_ERROR,
+    ERROR_CODE_OK,
+    ERROR_CODE_STEP_REJECTED,
+    ERROR_CODE_VARIABLE,
+    FmuSlave,
+    SampleTimeError,
+    StepRejected,
+    check_finite,
+)
 
-__all__ = ["FmuSlave", "SampleTimeError", "check_finite"]
+__all__ = [
+    "ERROR_CODE_ERROR",
+    "ERROR_CODE_OK",
+    "ERROR_CODE_STEP_REJECTED",
+    "ERROR_CODE_VARIABLE",
+    "FmuSlave",
+    "SampleTimeError",
+    "StepRejected",
+    "check_finite",
+]

@@ -31,10 +31,19 @@ So this class:
 
 * catches every exception in the FMI callbacks, logs it (type, message, traceback) with status
   error, and puts the instance into a sticky error state: the failing ``doStep``, and every later
-  one, returns ``False`` (``fmi2Discard``) until ``fmi2Reset``, ``fmi2FreeInstance`` or a
-  ``fmi2SetFMUstate`` to a state saved before the error. This mimics FMI's ``fmi2Error`` (only
-  reset/free allowed) as far as pythonfmu permits; errors raised in setters or initialization are
-  logged immediately and reported as a failing status at the next ``doStep``;
+  one, returns ``False`` until ``fmi2Reset``, ``fmi2FreeInstance`` or a ``fmi2SetFMUstate`` to a
+  state saved before the error;
+* publishes why it failed in the local Integer variable ``_error_code``
+  (:data:`ERROR_CODE_VARIABLE`): :data:`ERROR_CODE_OK` (0), :data:`ERROR_CODE_ERROR` (1, the
+  sticky error state) or :data:`ERROR_CODE_STEP_REJECTED` (2, the last ``do_step`` raised
+  :class:`StepRejected`: a smaller step may succeed; not sticky). The project's FMI shim
+  (``sims/fmi2_shim``, installed by the build in front of pythonfmu's binary) reads it after a
+  failing call and returns ``fmi2Error`` for code 1 -- from the failing ``fmi2DoStep``, setter or
+  ``fmi2ExitInitializationMode`` itself -- and ``fmi2Discard`` for code 2. Without the shim (plain
+  pythonfmu, e.g. the win64 binary) both are ``fmi2Discard`` at the next ``doStep``. Exceptions
+  outside the guarded callbacks (getters, ``get_internal_state``, FMU state serialization) still
+  escape to pythonfmu, which then releases the instance's Python objects: the shim reports
+  ``fmi2Error`` and accepts only ``fmi2FreeInstance`` for that instance afterwards;
 * checks all Real inputs for NaN/inf before each step;
 * registers scalar and vector variables (``x[1]``..``x[n]``, FMI2 structured names) bound to
   attributes, with units, descriptions and legal causality/variability/initial;
@@ -61,13 +70,39 @@ import numpy as np
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 
-__all__ = ["FmuSlave", "SampleTimeError", "check_finite"]
+__all__ = [
+    "ERROR_CODE_ERROR",
+    "ERROR_CODE_OK",
+    "ERROR_CODE_STEP_REJECTED",
+    "ERROR_CODE_VARIABLE",
+    "FmuSlave",
+    "SampleTimeError",
+    "StepRejected",
+    "check_finite",
+]
+
+# The hidden status variable read by the FMI shim (sims/fmi2_shim/fmi2_shim.c) and its values.
+ERROR_CODE_VARIABLE = "_error_code"
+ERROR_CODE_OK = 0
+ERROR_CODE_ERROR = 1  # sticky error state: the shim returns fmi2Error
+ERROR_CODE_STEP_REJECTED = 2  # the last step was rejected: the shim returns fmi2Discard
 
 Scalar = float | int | bool | str
 
 
 class SampleTimeError(ValueError):
     """A communication step that is not a whole multiple of the slave's fixed sample time."""
+
+
+class StepRejected(Exception):
+    """Raise in :meth:`FmuSlave.step` when a smaller communication step could succeed.
+
+    The FMU then returns ``fmi2Discard`` (with the shim; ``fmi2Error`` is for everything else) and
+    the instance does NOT enter the error state: the master may retry from the same time with a
+    smaller step, or restore an earlier FMU state. The slave must leave its state as it was at
+    the start of the step (raise before changing anything, or restore it before raising); the
+    message is logged with status discard.
+    """
 
 
 def check_finite(name: str, value: Any) -> None:
@@ -139,7 +174,20 @@ class FmuSlave(Fmi2Slave):
         self.stop_time: float | None = None
         self.time = 0.0  # end time of the last successful step (or the start time)
         self.error: str | None = None  # set by a failure; sticky until reset/state restore
+        self.step_rejected = False  # the last do_step raised StepRejected
         self._real_inputs: list[tuple[str, Callable[[], Any]]] = []
+        # Registered first, so it has value reference 0; the build records it for the shim anyway.
+        self.register_variable(
+            Integer(
+                ERROR_CODE_VARIABLE,
+                causality=Fmi2Causality.local,
+                variability=Fmi2Variability.discrete,
+                initial=Fmi2Initial.calculated,
+                description="FMI shim status: 0 ok, 1 error (fmi2Error), 2 step rejected "
+                "(fmi2Discard, a smaller step may succeed); read-only",
+                getter=lambda: self.error_code,
+            )
+        )
 
     # --- hooks for subclasses ---------------------------------------------------------------
 
@@ -371,6 +419,13 @@ class FmuSlave(Fmi2Slave):
 
     # --- helpers ------------------------------------------------------------------------------
 
+    @property
+    def error_code(self) -> int:
+        """The value of ``_error_code``: error state, else rejected last step, else ok."""
+        if self.error is not None:
+            return ERROR_CODE_ERROR
+        return ERROR_CODE_STEP_REJECTED if self.step_rejected else ERROR_CODE_OK
+
     def check_sample_time(self, step_size: float, rel_tol: float = 1e-9) -> int:
         """Number of internal samples in a communication step of ``step_size`` seconds.
 
@@ -426,7 +481,8 @@ class FmuSlave(Fmi2Slave):
         self.initialize(self.start_time)
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        """Run :meth:`step` under the error guard; False (``fmi2Discard``) on any failure."""
+        """Run :meth:`step` under the error guard; False on any failure (see the module doc)."""
+        self.step_rejected = False
         if self.error is not None:
             self.log(
                 f"[{self.instance_name}] fmi2DoStep refused at t={current_time!r}: the instance is "
@@ -434,10 +490,21 @@ class FmuSlave(Fmi2Slave):
                 Fmi2Status.error,
             )
             return False
-        ok = self._guarded("fmi2DoStep", self._step, current_time, step_size)
-        if ok:
-            self.time = current_time + step_size
-        return ok
+        try:
+            self._step(current_time, step_size)
+        except StepRejected as exc:
+            self.step_rejected = True
+            self.log(
+                f"[{self.instance_name}] fmi2DoStep from t={current_time!r} with step size "
+                f"{step_size!r} rejected (retry with a smaller step): {exc}",
+                Fmi2Status.discard,
+            )
+            return False
+        except Exception as exc:  # every error must reach the FMI logger
+            self.fail("fmi2DoStep", exc)
+            return False
+        self.time = current_time + step_size
+        return True
 
     def _step(self, current_time: float, step_size: float) -> None:
         if not (math.isfinite(step_size) and step_size > 0.0):

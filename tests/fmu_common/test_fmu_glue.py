@@ -1,4 +1,9 @@
-"""fmu_common.FmuSlave behaviours, checked through a real FMU (GlueProbe.fmu) driven by fmpy."""
+"""fmu_common.FmuSlave behaviours, checked through a real FMU (GlueProbe.fmu) driven by fmpy.
+
+The FMU is built by the project's pipeline, so the FMI shim (sims/shim.py) is in front of
+pythonfmu's binary: the glue's error state is reported as fmi2Error (tests/fmu_common/test_shim.py
+checks the shim itself).
+"""
 
 from __future__ import annotations
 
@@ -7,7 +12,7 @@ import math
 import pytest
 from fmpy.fmi1 import FMICallException
 
-FMI2_DISCARD = 2
+FMI2_ERROR = 3
 
 
 def _init(probe, **params: float) -> None:
@@ -36,17 +41,19 @@ def test_exception_in_step_is_logged_and_reported_not_fatal(open_fmu, glue_probe
     probe.fmu.doStep(0.0, 0.01)
     probe.set(u=-1.0)
     exc = _step_fails(probe, 0.01, 0.01)
-    assert exc.status == FMI2_DISCARD  # the only non-fatal failure pythonfmu 0.7.0 can return
+    assert exc.status == FMI2_ERROR  # the shim maps the glue's error state to fmi2Error
     (message,) = probe.errors()
     assert "fmi2DoStep failed: ValueError: u must be >= 0, got -1.0" in message
     assert "Traceback" in message
     assert not any(status == 4 for status, _, _ in probe.messages)  # never fmi2Fatal
-    # The error is sticky, like fmi2Error: later steps are refused even with a valid input ...
-    probe.set(u=1.0)
-    exc = _step_fails(probe, 0.01, 0.01)
+    # The error is sticky, like fmi2Error: setters and later steps are refused (fmi2Error) ...
+    with pytest.raises(FMICallException) as info:
+        probe.set(u=1.0)
+    assert info.value.status == FMI2_ERROR
+    assert _step_fails(probe, 0.01, 0.01).status == FMI2_ERROR
     assert "in the error state since fmi2DoStep: ValueError" in probe.errors()[-1]
     # ... but the instance can still be read, and is freed by the fixture without crashing.
-    assert probe.real("u") == [1.0]
+    assert len(probe.real("u")) == 1
 
 
 def test_reset_clears_the_error_state(open_fmu, glue_probe_fmu) -> None:
@@ -70,14 +77,18 @@ def test_nan_input_is_rejected_with_its_name(open_fmu, glue_probe_fmu) -> None:
 def test_error_in_setter_is_logged_and_fails_the_next_step(open_fmu, glue_probe_fmu) -> None:
     probe = open_fmu(glue_probe_fmu)
     _init(probe)
-    probe.fmu.setReal([probe.vr["samples"]], [3.0])  # an Integer variable: TypeError inside
+    with pytest.raises(FMICallException) as info:  # an Integer variable: TypeError inside
+        probe.fmu.setReal([probe.vr["samples"]], [3.0])
+    assert info.value.status == FMI2_ERROR
     assert "fmi2SetReal failed: TypeError" in probe.errors()[0]
     _step_fails(probe, 0.0, 0.01)
 
 
 def test_error_in_initialize_is_logged_and_fails_the_first_step(open_fmu, glue_probe_fmu) -> None:
     probe = open_fmu(glue_probe_fmu)
-    _init(probe, gain=-1.0)
+    with pytest.raises(FMICallException) as info:
+        _init(probe, gain=-1.0)
+    assert info.value.status == FMI2_ERROR
     assert "fmi2ExitInitializationMode failed: ValueError: gain must be > 0" in probe.errors()[0]
     _step_fails(probe, 0.0, 0.01)
 

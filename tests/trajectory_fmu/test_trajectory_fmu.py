@@ -88,25 +88,27 @@ def test_invalid_parameter_stops_the_simulation_with_a_message(
     trajectory_fmu: Path, capfd: pytest.CaptureFixture[str]
 ) -> None:
     from fmpy import simulate_fmu
+    from fmpy.fmi1 import FMICallException
 
     messages: list[tuple[int, str]] = []
-    result = simulate_fmu(
-        str(trajectory_fmu),
-        stop_time=0.1,
-        start_values={"v_max": -1.0},
-        debug_logging=True,  # pythonfmu forwards log messages only with logging on
-        logger=lambda env, name, status, category, msg: messages.append((status, msg.decode())),
-    )
-    # fmpy ends the run at the last successful time (0) instead of raising (see fmu_common).
-    assert result["time"][-1] == 0.0
+    # The FMI shim (sims/shim.py) turns the glue's error state into fmi2Error, so fmpy raises.
+    with pytest.raises(FMICallException) as info:
+        simulate_fmu(
+            str(trajectory_fmu),
+            stop_time=0.1,
+            start_values={"v_max": -1.0},
+            debug_logging=True,  # pythonfmu forwards log messages only with logging on
+            logger=lambda env, name, status, category, msg: messages.append((status, msg.decode())),
+        )
+    assert "fmi2ExitInitializationMode" in str(info.value) and info.value.status == 3
     errors = [m for status, m in messages if status == 3]
     assert (
         "fmi2ExitInitializationMode failed: ValueError: v_max must be finite and > 0" in errors[0]
     )
-    assert "refused" in errors[1]
     # Without debug logging the error still reaches stderr.
     capfd.readouterr()
-    simulate_fmu(str(trajectory_fmu), stop_time=0.1, start_values={"v_max": -1.0})
+    with pytest.raises(FMICallException):
+        simulate_fmu(str(trajectory_fmu), stop_time=0.1, start_values={"v_max": -1.0})
     assert "v_max must be finite and > 0, got -1.0" in capfd.readouterr().err
 
 
