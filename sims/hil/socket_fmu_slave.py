@@ -252,8 +252,10 @@ class SocketSlave(FmuSlave):
                     f"{self.timeout_ms} ms: the peer does not answer"
                 )
             if frame.seq != seq:
-                raise HilError(
-                    f"REPLY with sequence number {frame.seq} out of order, expected {seq}"
+                raise self._abort(
+                    P.ErrorCode.BAD_SEQUENCE,
+                    f"REPLY with sequence number {frame.seq} out of order, expected {seq}",
+                    frame.seq,
                 )
             self._apply_reply(frame, current_time)
             self.hil_steps += 1
@@ -282,13 +284,21 @@ class SocketSlave(FmuSlave):
             if frame.seq < seq:
                 self.hil_stale += 1  # a reply that missed its deadline: discarded
                 continue
-            raise HilError(f"REPLY with sequence number {frame.seq} out of order, expected {seq}")
+            raise self._abort(
+                P.ErrorCode.BAD_SEQUENCE,
+                f"REPLY with sequence number {frame.seq} out of order, expected {seq}",
+                frame.seq,
+            )
         self.hil_steps += 1
 
     def _apply_reply(self, frame: P.Frame, current_time: float) -> None:
         t, outputs = self._codec.decode_reply(frame.payload)
         if t != current_time:
-            raise HilError(f"REPLY for t = {t!r} s, expected t = {current_time!r} s")
+            raise self._abort(
+                P.ErrorCode.MALFORMED,
+                f"REPLY for t = {t!r} s, expected t = {current_time!r} s",
+                frame.seq,
+            )
         self._out[:] = outputs
 
     def _miss(self, seq: int, current_time: float) -> None:
@@ -356,7 +366,9 @@ class SocketSlave(FmuSlave):
         except OSError as exc:
             raise HilError(f"receiving {what} from the HIL peer failed: {exc}") from None
         except P.ProtocolError as exc:
-            raise HilError(f"invalid frame from the HIL peer instead of {what}: {exc}") from None
+            raise self._abort(
+                exc.code, f"invalid frame from the HIL peer instead of {what}: {exc}", exc.seq
+            ) from None
         if frame is not None and frame.type == P.ERROR:
             code, message = P.decode_error(frame.payload)
             raise HilError(
@@ -364,6 +376,18 @@ class SocketSlave(FmuSlave):
                 f"{P.ErrorCode.name(code)}: {message}"
             )
         return frame
+
+    def _abort(self, code: int, message: str, seq: int = 0) -> HilError:
+        """Tell the peer what is wrong (ERROR, best effort), close; the error to raise."""
+        sock = self._sock
+        if sock is not None:
+            try:
+                sock.settimeout(0.5)
+                sock.sendall(P.encode_frame(P.ERROR, seq, P.encode_error(code, message)))
+            except OSError:
+                pass
+            self._close()
+        return HilError(message)
 
     def _close(self) -> None:
         sock, self._sock = self._sock, None

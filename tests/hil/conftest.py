@@ -117,8 +117,8 @@ class FakePeer:
     """Accepts one connection on 127.0.0.1 and answers like a peer, following ``behaviour``.
 
     ``behaviour(seq, t, inputs) -> ("reply", outputs) | ("drop",) | ("delay", s, outputs) |
-    ("close",)`` decides each STEP; the handshake answers WELCOME with ``start_outputs``.
-    ``hello`` keeps the received HELLO. ``welcome=False`` never answers HELLO.
+    ("raw", bytes) | ("close",)`` decides each STEP; the handshake answers WELCOME with
+    ``start_outputs``. ``hello`` keeps the received HELLO. ``welcome=False`` never answers HELLO.
     """
 
     def __init__(
@@ -187,6 +187,8 @@ class FakePeer:
                     timer = threading.Timer(action[1], lambda d=data: _send_quietly(conn, d))
                     timer.start()
                     timers.append(timer)
+                elif action[0] == "raw":
+                    conn.sendall(action[1])
                 elif action[0] == "close":
                     return
                 # "drop": no answer

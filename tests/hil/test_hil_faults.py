@@ -68,6 +68,27 @@ def test_peer_killed_mid_run(hil_fmus, drive, fake_peer):
     assert any("closed the connection while we waited for REPLY" in m for m in probe.errors())
 
 
+@pytest.mark.parametrize(
+    "answer, expected",
+    [
+        (lambda seq: P.StepCodec(2, 3).reply_frame(seq + 1, 0.0, [0, 0, 0]), "out of order"),
+        (
+            lambda seq: b"GARBAGE!" * 4,
+            "invalid frame from the HIL peer instead of REPLY: BAD_MAGIC",
+        ),
+        (lambda seq: P.StepCodec(2, 3).reply_frame(seq, 123.0, [0, 0, 0]), "REPLY for t = 123.0"),
+    ],
+    ids=["wrong seq", "garbage", "wrong time"],
+)
+def test_peer_answering_nonsense(hil_fmus, drive, fake_peer, answer, expected):
+    iface = fmu_interface(hil_fmus["HilProbe"])
+    peer = fake_peer(iface, lambda seq, t, x: ("raw", answer(seq)), [0.0, 0.0, 0.0])
+    probe = drive(hil_fmus["HilProbeSocket"])
+    assert probe.init(port=peer.port, timeout_ms=2000)
+    assert not probe.step_ok(0.0, 0.01)
+    assert any(expected in m for m in probe.errors()), probe.errors()
+
+
 def test_peer_with_another_interface(hil_fmus, hil_server, drive):
     server = hil_server(hil_fmus["Trajectory"])
     probe = drive(hil_fmus["HilProbeSocket"])
