@@ -33,9 +33,9 @@ import numpy as np
 from pythonfmu import DefaultExperiment
 
 from cdpr import KINEMATIC_MODELS, Robot, inverse_kinematics, ipanema_mini
-from fmu_common import FmuSlave
+from fmu_common import FmuSlave, StepRejected
 from plant_fmu import CdprPlant as PlantModel
-from plant_fmu import SensorParams
+from plant_fmu import PlantStepRejected, SensorParams
 from plant_fmu.params import errors_from_robot
 from plant_fmu.presets import preset_errors
 
@@ -184,7 +184,11 @@ class CdprPlant(FmuSlave):
         if self.model is None:
             raise RuntimeError("fmi2DoStep before fmi2ExitInitializationMode")
         self._apply_inputs(self.model)
-        self.model.step(step_size)
+        try:
+            self.model.step(step_size)
+        except PlantStepRejected as exc:
+            # the model kept its state: the host may retry with a smaller step (fmi2Discard)
+            raise StepRejected(str(exc)) from exc
         self._read_outputs()
 
     def get_internal_state(self) -> Any:

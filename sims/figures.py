@@ -1,5 +1,6 @@
-"""Figures of the paper, rendered with matplotlib (an optional dependency: ``pip install
-cdpr-fcn[plot]``). Files are written with the non-interactive Agg backend; nothing is shown.
+"""Figures of the paper, rendered with matplotlib.
+
+Files are written with the non-interactive Agg backend; nothing is shown.
 """
 
 from __future__ import annotations

@@ -517,4 +517,5 @@ def _progress(total: int, show: bool, desc: str) -> Any:
         from tqdm import tqdm
     except ImportError:
         return _NoBar()
-    return tqdm(total=total, desc=desc, unit="step", unit_scale=True, leave=False)
+    # disable=None: no bar when stderr is not a terminal (logs, CI)
+    return tqdm(total=total, desc=desc, unit="step", unit_scale=True, leave=False, disable=None)
