@@ -213,10 +213,19 @@ def _fmu_dir(path: str) -> Path:
 def _settings(args: argparse.Namespace) -> Any:
     from sims.scenarios import Settings
 
+    remote = {
+        name: url
+        for name, url in (("Plant", args.plant), ("Controller", args.controller_at))
+        if url
+    }
+    for url in remote.values():
+        if not url.startswith("socket://"):
+            raise ValueError(f"expected socket://HOST:PORT, got {url!r}")
     return Settings(
         fmu_dir=_fmu_dir(args.fmu_dir),
         preset=args.preset,
         progress=None if not args.json else False,
+        remote=remote,
     )
 
 
@@ -272,6 +281,16 @@ def _add_run_commands(sub: Any) -> None:
             "--preset",
             default="table2",
             help="plant model-error preset (table2: IK drifts as in Table 2; none)",
+        )
+        q.add_argument(
+            "--plant",
+            metavar="socket://HOST:PORT",
+            help="run the plant at this peer (`cdpr-fcn hil serve`) instead of in-process",
+        )
+        q.add_argument(
+            "--controller-at",
+            metavar="socket://HOST:PORT",
+            help="run the controller at this peer instead of in-process",
         )
         q.add_argument("--json", action="store_true", help="print one JSON object")
 

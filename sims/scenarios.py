@@ -48,6 +48,8 @@ class Settings:
     parameters: dict[str, Any] = field(default_factory=dict)
     progress: bool | None = None
     system: Path = FCN_LOOP_SSD
+    # component name -> socket://HOST:PORT: that component runs at a remote peer (sims.hil)
+    remote: dict[str, str] = field(default_factory=dict)
 
 
 def _pose(name_or_xyz: str | tuple[float, float, float]) -> np.ndarray:
@@ -77,6 +79,12 @@ def _run(
     system: SystemSpec | None = None,
 ) -> tuple[Result, float]:
     spec = system if system is not None else read_ssd(settings.system)
+    if settings.remote:
+        from sims.hil.substitute import substitute
+
+        for component, url in settings.remote.items():
+            spec, extra = substitute(spec, component, url, settings.fmu_dir)
+            params = {**extra, **params}
     t0 = time.perf_counter()
     res = simulate(
         spec,

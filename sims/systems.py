@@ -120,14 +120,20 @@ def system_ssd(
     return "\n".join(lines)
 
 
-# The FCN gains of the co-simulation: the paper's K_p, K_i and p_scale (Section 4.1), K_d = 0.
-# Why no derivative: this plant's force response to a length offset has no lag at the gain
-# crossover (17.6 rad/s) and, from the cable damping eta, a first-sample spike of about 3x its
-# static gain. The paper adds K_d = 0.0063 to shape the phase of its robot's slower G(s); on this
-# plant K_d / T = 6.3 per cycle makes the 1 kHz loop diverge within 20 ms (also with a derivative
-# filter up to T_f = 0.1 s), while K_p + K_i alone give a crossover near 15 rad/s with about 85 deg
-# of phase margin, the paper's design intent. `cdpr-fcn tune` redoes Section 3.4 on this plant.
-LOOP_GAINS = {"K_p": 0.206, "K_i": 14.3, "K_d": 0.0, "p_scale": 2.0}
+# The FCN gains of the co-simulation: the paper's K_i = 14.3 and p_scale = 2 (Section 4.1), with
+# K_p and K_d from Section 3.4's Eqs. 17 and 18 applied to THIS plant (`cdpr-fcn tune`, gain
+# crossover w_gc = K_i = 14.3 rad/s, phase margin 90 deg), not the paper's robot:
+# - this plant's force response G to a length offset is its static gain with almost no lag at
+#   w_gc (-1.2 deg), so Eq. 17 leaves K_p = Re R(j w_gc) ~ 0.02 (positive only for phase
+#   margins above 88.8 deg; the paper's 80 deg is unreachable with K_p > 0), and Eq. 18 with
+#   K_i = 14.3 leaves K_d ~ 0.002, which we drop (a 1 ms difference amplifies the first-sample
+#   force spike of the cable damping eta, about 3x the static gain);
+# - measured in the loop: the paper's K_d = 0.0063 makes it diverge within 20 ms; the paper's
+#   K_p = 0.206 chatters at the loop's Nyquist rate once p > 1 (the signed power of Eq. 11 raises
+#   the loop gain beyond the limits, as the paper warns for large w_gc); K_p <= 0.05 does not.
+# The paper's robot had a slower G (about -26 deg at 17.6 rad/s and 0.15 at 194 rad/s, from its
+# Section 4.1 numbers), which its gains fit.
+LOOP_GAINS = {"K_p": 0.02, "K_i": 14.3, "K_d": 0.0, "p_scale": 2.0}
 
 
 def fcn_loop_ssd(m: int = 8, n: int = 6) -> str:
