@@ -56,21 +56,36 @@ method loses an order in the stiff drive loop: several N of force error at 1 m/s
 
 with gamma = 1 - 1/sqrt(2) (also L-stable; about 6x smaller error constant than Verwer's
 gamma = 1 + 1/sqrt(2) here). The method is second order for ANY matrix W, so W can be a cheap
-structured approximation of the
-Jacobian: the exact stiff terms (cable stiffness and damping, winch inertia, friction, drive
-gains; linear per cable given the geometry) plus the kinematic couplings, leaving out geometric
-stiffness, gyroscopic and the slow mass-matrix/orientation derivatives. Its linear systems are
-solved by eliminating the per-cable winch/drive unknowns (scalar formulas vectorized over the m
-cables), which leaves one symmetric 6 x 6 system (M + a A^T K_eff A) per step. Cost: two
-function evaluations and one 6 x 6 inverse per internal step; the geometry of the end state is
-kept for the outputs and reused as the first stage of the next step. The drive's
-interpolated setpoint is continuous in time, so no stage straddles a discontinuity. W is formed
-once per communication step and reused by its substeps.
+structured approximation of the Jacobian: the exact stiff terms (cable stiffness and damping,
+winch inertia, friction, drive gains; linear per cable given the geometry) plus the kinematic
+couplings, leaving out geometric stiffness, gyroscopic and the slow mass-matrix/orientation
+derivatives (with the exact finite-difference Jacobian instead, the error below is unchanged).
+W is formed once per communication step and reused by its substeps. Its inverse
+G = (I - gamma h W)^-1 is built explicitly (n x n) by eliminating the per-cable winch/drive
+unknowns (scalar formulas vectorized over the m cables and over the n unit right-hand sides),
+which leaves one symmetric 6 x 6 system (M + a A^T K_eff A); every stage solve is then one
+matrix-vector product. The drive's interpolated setpoint is continuous in time and linear
+within a step, so no stage straddles a discontinuity and f_t is constant.
+
+Evaluations per internal step: the stage-2 point y + h k1 (full kinematics) and the end point.
+The end of a substep is y_new = (y + h k1) + err with err = h/2 (k1 + k2) the local error
+estimate, i.e. O(h^2) away from the stage-2 point whose kinematics are known, so inside a
+communication step its cable lengths are taken to first order from there (dl = -A dx; the
+neglected terms are ~1e-11 m, the force error is unchanged to 1e-4 N). Only the final state
+of the step gets full kinematics (outputs; get_state/set_state must reproduce a step bit for
+bit); its cable forces are reused by the next step's first stage. The drive/winch part of f is
+the affine map Ad [theta; dtheta; z] + C0 + s C1 set up by begin_interval.
 
 Accuracy/speed: the default ``internal_step`` 0.5 ms (2 substeps per 1 ms step) keeps the cable
-forces within 0.03 N of a Radau (rtol 1e-9) solution on a 1 m/s, 27 m/s^2 motion (test suite);
-one 1 ms substep gives about 0.18 N (the setpoint's 1 kHz slope changes excite the
-cable/drive modes, |lambda| ~ 1e3 1/s, which a 1 ms step does not resolve).
+forces within 0.03 N (0.0296 N) of a Radau (rtol 1e-9) solution on a 1 m/s, 27 m/s^2 motion
+(test suite). Larger internal steps do not pay off: the drive/cable transients (real eigenvalues
+-7e3 .. -2e4 1/s; oscillatory -130..-610 +- 450..690j 1/s) that each 1 kHz change of the
+setpoint slope excites are not resolved by a 1 ms step whatever the order. One 1 ms step gives
+0.18 N with ROS2, 0.12 N with the 3rd-order W-method ROS34PW2 (4 stages, Rang & Angermann
+2005), 0.12 N with RODAS3 and 0.16 N with ROS3 (Sandu et al. 1997), also with the exact
+Jacobian, i.e. as many or more evaluations than two ROS2 substeps for a larger error. Cost
+on the shared 2-core development machine (1 m/s benchmark): ~300 us per step(0.001) against
+~410 us for the previous implementation measured in the same run.
 """
 
 from __future__ import annotations
@@ -177,7 +192,6 @@ class CdprPlant:
                 f"parameter 'internal_step' must be a finite number > 0 s, got {internal_step!r}"
             )
         self.internal_step = float(internal_step)
-        self._fractions: dict[int, list[float]] = {}
         self.true_robot = true = self.errors.true_robot(robot)
         _, e_zero = self.errors.arrays(robot.m)
         self.calib = calibration(robot, kinematics)
@@ -196,8 +210,12 @@ class CdprPlant:
         self._zaxis = ew[:, 2].copy() if zax else None
         self._zneg = -ew[:, 2].copy()
         self._kp = self.drive.kp
-        self._i1 = np.array([1, 2, 0])  # cross product (R b) x u, rows y z x / z x y
-        self._i2 = np.array([2, 0, 1])
+        self._bT1 = np.vstack([self._bT, np.ones(m)])  # [b; 1]: R b and R b + r in one product
+        self._ar = np.arange(m)
+        self._LL = np.empty((2, m))
+        self._drive_mats: dict[int, tuple] = {}
+        self._ith, self._ithd, self._iz = 12 + self._ar, 12 + m + self._ar, 12 + 2 * m + self._ar
+        self._i6 = np.arange(6)
         self._k = true.k_c
         self._eta = true.eta
         self._rw = true.winch_radius
@@ -218,12 +236,13 @@ class CdprPlant:
         if x0.shape != (6,) or not np.all(np.isfinite(x0)):
             raise PlantParameterError(f"parameter 'x0' must be 6 finite values, got {x0!r}")
         self.x0 = x0
-        # inputs
-        self._l_cmd = np.zeros(m)
-        self._f_cmd = np.zeros(m)
+        # inputs, views of one buffer so that one sum checks them all for finiteness
+        self._inputs = np.zeros(2 * m + 9)
+        self._l_cmd = self._inputs[:m]
+        self._f_cmd = self._inputs[m : 2 * m]
         self._payload_mass = 0.0
-        self._payload_offset = np.zeros(3)
-        self._w_ext = np.zeros(6)
+        self._payload_offset = self._inputs[2 * m : 2 * m + 3]
+        self._w_ext = self._inputs[2 * m + 3 :]
         self._actuation = int(self.drive.actuation)
         self.reset()
 
@@ -304,14 +323,7 @@ class CdprPlant:
         self._actuation = int(value)
 
     def _check_inputs(self) -> None:
-        s = (
-            float(self._l_cmd.sum())
-            + float(self._f_cmd.sum())
-            + float(self._w_ext.sum())
-            + self._payload_mass
-            + float(self._payload_offset.sum())
-        )
-        if not math.isfinite(s):
+        if not math.isfinite(float(self._inputs.sum()) + self._payload_mass):
             for name in ("l_cmd", "f_cmd", "w_ext", "payload_offset"):
                 if not np.all(np.isfinite(getattr(self, "_" + name))):
                     raise PlantInputError(f"input '{name}' must be finite")
@@ -338,6 +350,7 @@ class CdprPlant:
         Mb[3:, :3] = m_t * cx
         Mb[3:, 3:] = I_O
         self._m_t = m_t
+        self._mg = (self._gvec * m_t).tolist()
         self._c_t = c_t.tolist()
         self._I_O = I_O
         self._I_Ol = I_O.tolist()
@@ -346,25 +359,38 @@ class CdprPlant:
 
     # --------------------------------------------------------------- geometry
     def _geometry(self, y: np.ndarray) -> tuple:
-        """Kinematics of the true plant at state y: (R, RbT, uT, l, AT, nperp, rho2)."""
-        ph = y[3:6].tolist()
-        ca, sa = math.cos(ph[0]), math.sin(ph[0])
-        cb, sb = math.cos(ph[1]), math.sin(ph[1])
-        cc, sc = math.cos(ph[2]), math.sin(ph[2])
-        Rl = [
-            [cb * cc, -cb * sc, sb],
-            [ca * sc + sa * sb * cc, ca * cc - sa * sb * sc, -sa * cb],
-            [sa * sc - ca * sb * cc, sa * cc + ca * sb * sc, ca * cb],
-        ]
-        R = np.array(Rl)
-        RbT = R @ self._bT
-        pT = RbT - self._aT
-        pT += y[0:3, None]
-        AT = np.empty((6, self.m))
-        uT = AT[:3]
+        """Kinematics of the true plant at state y: (Rl, R, uT, l, AT, nperp, rho2, trig)."""
+        r0, r1, r2, p0, p1, p2 = y[0:6].tolist()
+        ca, sa = math.cos(p0), math.sin(p0)
+        cb, sb = math.cos(p1), math.sin(p1)
+        cc, sc = math.cos(p2), math.sin(p2)
+        R0 = [cb * cc, -cb * sc, sb]
+        R1 = [ca * sc + sa * sb * cc, ca * cc - sa * sb * sc, -sa * cb]
+        R2 = [sa * sc - ca * sb * cc, sa * cc + ca * sb * sc, ca * cb]
+        # One product gives R b in rows x y z x y (so the cyclic shifts of the cross product
+        # below are slices, not copies) and R b + r in rows 5..7.
+        M8 = np.array(
+            [
+                R0 + [0.0],
+                R1 + [0.0],
+                R2 + [0.0],
+                R0 + [0.0],
+                R1 + [0.0],
+                R0 + [r0],
+                R1 + [r1],
+                R2 + [r2],
+            ]
+        )
+        X = M8 @ self._bT1
+        pT = X[5:]
+        pT -= self._aT
+        m = self.m
+        U = np.empty((5, m))  # u in rows x y z x y
         if self._point:
-            l = np.sqrt((pT * pT).sum(0))
-            np.divide(pT, -l, out=uT)
+            px, py, pz = pT
+            l = np.hypot(np.hypot(px, py), pz)
+            np.divide(pT, l, out=U[:3])
+            np.negative(U[:3], out=U[:3])
             nperp = rho2 = None
         elif self._zaxis is not None:
             # swivel axes +-z: e_u in the xy plane (fast path of the general branch below)
@@ -372,16 +398,23 @@ class CdprPlant:
             px, py, pz = pT
             nperp = np.hypot(px, py)
             wu = nperp - rp
-            vw = pz * self._zaxis
-            rho2 = wu * wu + pz * pz
+            rho2 = wu * wu
+            rho2 += pz * pz
             lfree = np.sqrt(rho2 - self._rp2)
-            sphi = wu * lfree + vw * rp
-            cphi = vw * lfree - wu * rp
-            l = rp * np.arctan2(sphi, cphi) + lfree
-            sn = sphi / (-rho2 * nperp)
-            np.multiply(sn, px, out=uT[0])
-            np.multiply(sn, py, out=uT[1])
-            np.multiply(cphi, self._zneg / rho2, out=uT[2])
+            vw = pz * self._zaxis
+            sphi = wu * lfree
+            sphi += vw * rp
+            cphi = vw * lfree
+            cphi -= wu * rp
+            l = np.arctan2(sphi, cphi)
+            l *= rp
+            l += lfree
+            sn = sphi / (rho2 * nperp)
+            np.multiply(sn, px, out=U[0])
+            np.multiply(sn, py, out=U[1])
+            np.negative(U[0:2], out=U[0:2])
+            np.divide(cphi, rho2, out=U[2])
+            U[2] *= self._zneg
         else:
             ewT = self._ewT
             rp = self._rp
@@ -394,20 +427,36 @@ class CdprPlant:
             sphi = (wu * lfree + vw * rp) / rho2
             cphi = (vw * lfree - wu * rp) / rho2
             l = rp * np.arctan2(sphi, cphi) + lfree
-            np.multiply(sphi / (-nperp), pp, out=uT)
-            uT -= cphi * ewT
-        AT[3:] = RbT[self._i1] * uT[self._i2]
-        AT[3:] -= RbT[self._i2] * uT[self._i1]
-        return Rl, R, uT, l, AT, nperp, rho2, (ca, sa, cb, sb)
+            np.multiply(sphi / (-nperp), pp, out=U[:3])
+            U[:3] -= cphi * ewT
+        U[3:] = U[:2]
+        AT = np.empty((6, m))
+        AT[:3] = U[:3]
+        np.multiply(X[1:4], U[2:5], out=AT[3:])  # (R b) x u
+        AT[3:] -= X[2:5] * U[1:4]
+        return [R0, R1, R2], M8[:3, :3], AT[:3], l, AT, nperp, rho2, (ca, sa, cb, sb)
+
+    def _geometry_near(self, geo: tuple, yb: np.ndarray, y: np.ndarray) -> tuple:
+        """Geometry at y from the geometry ``geo`` at a nearby yb: l to first order (dl/dt =
+        -A [v; omega]), the rest kept. Used where |y - yb| is a local error estimate (O(h^2)):
+        the neglected terms are then ~1e-11 m of cable length."""
+        d0, d1, d2, d3, d4, d5 = (y[0:6] - yb[0:6]).tolist()
+        ca, sa, cb, sb = geo[7]
+        tw = np.array([d0, d1, d2, d3 + sb * d5, ca * d4 - sa * cb * d5, sa * d4 + ca * cb * d5])
+        return geo[:3] + (geo[3] - tw @ geo[4],) + geo[4:]
 
     def _cable_forces(self, y: np.ndarray, geo: tuple) -> tuple:
-        """(f, f_raw, L0, inv L0, elongation rate) at y (Eq. 7)."""
+        """(f, f_raw, L0, elongation rate) at y (Eq. 7)."""
         m = self.m
         L0 = self._rw * y[12 : 12 + m]
-        inv = 1.0 / L0
-        erate = -(y[6:12] @ geo[4]) - self._rw * y[12 + m : 12 + 2 * m]
-        fraw = (self._k * (geo[3] - L0) + self._eta * erate) * inv
-        return np.maximum(fraw, 0.0), fraw, L0, inv, erate
+        erate = y[6:12] @ geo[4]
+        erate += self._rw * y[12 + m : 12 + 2 * m]
+        np.negative(erate, out=erate)
+        fraw = geo[3] - L0
+        fraw *= self._k
+        fraw += self._eta * erate
+        fraw /= L0
+        return np.maximum(fraw, 0.0), fraw, L0, erate
 
     # ----------------------------------------------------------- derivative
     def begin_interval(self, dt: float) -> None:
@@ -415,38 +464,103 @@ class CdprPlant:
         the current command (linear interpolation and slope feedforward, DriveParams)."""
         self._t0 = self._time
         self._T = dt
-        if self.drive.interpolate:
-            self._dl = self._l_cmd - self._l_prev
-            self._thd_ff = self._dl / (dt * self._rw)
-            self._lbase = (self._l_prev + self._off) / self._rw
+        self._invT = 1.0 / dt
+        rw = self._rw
+        ad = self._drive_mats.get(self._actuation)
+        if ad is None:
+            ad = self._drive_mats[self._actuation] = self._drive_matrices()
+        self._Ad, P0, P1, Jw = ad
+        # The drive/winch equations are affine in (theta, dtheta, z) per cable: rows of
+        # D = Ad @ [theta; dtheta; z] + C0 + s C1 (s = (t - t0) / dt) are dtheta, (tau_u - nu
+        # dtheta) / J, dz/dt and the unclipped torque tau_u; C0, C1 are linear in
+        # [l_prev + off; l_cmd + off] / r_w (the interpolated setpoint and its slope).
+        LL = self._LL
+        LL[0] = self._l_prev
+        LL[1] = self._l_cmd
+        LL += self._off
+        LL /= rw
+        if P1 is not None:
+            C0 = (P0[0] + self._invT * P0[1]) @ LL
+            C1 = P1 @ LL
         else:
-            self._dl = None
-            self._thd_ff = 0.0
-            self._lbase = (self._l_cmd + self._off) / self._rw
+            C0 = P0 @ LL
+            C1 = None
+        self._C0 = C0
+        self._C1 = C1
+        self._Jw = Jw
+        self._rwJ = rw / Jw
+        if C1 is not None:
+            # explicit time derivative df/dt of the non-autonomous Rosenbrock method
+            m = self.m
+            ft = np.zeros(self.n_y)
+            np.multiply(C1[1:3].reshape(-1), self._invT, out=ft[12 + m :])
+            self._ftv = ft
+        else:
+            self._ftv = None
 
-    def _deriv(self, t: float, y: np.ndarray, geo: tuple, out: np.ndarray) -> tuple:
-        """dy/dt into ``out``; returns force and drive data for the W matrix."""
+    def _drive_matrices(self) -> tuple:
+        """(Ad, P0, P1, Jw) of begin_interval for the current actuation: C0 = P0 @ LL (P0 a pair
+        (const, 1/dt part) with interpolation), C1 = P1 @ LL (None: no time dependence)."""
+        dr = self.drive
+        kk = dr.kv * dr.kp + dr.k_theta
+        if self._actuation == POSITION_MODE:
+            Jw = self._J
+            Ad = [
+                [0.0, 1.0, 0.0],
+                [-kk / Jw, -(dr.kv + self._nu) / Jw, dr.ki / Jw],
+                [-dr.kp, -1.0, 0.0],
+                [-kk, -dr.kv, dr.ki],
+            ]
+            # rows per unit theta_ref (kk / J, kp, kk) and per unit dtheta_ff (kv / J, 1, kv)
+            cr = np.array([0.0, kk / Jw, dr.kp, kk])
+            cf = np.array([0.0, dr.kv / Jw, 1.0, dr.kv])
+            if dr.interpolate:
+                # theta_ref = lbase + s (lcmd - lbase), dtheta_ff = (lcmd - lbase) / dt
+                P0 = np.array([np.outer(cr, [1.0, 0.0]), np.outer(cf, [-1.0, 1.0])])
+                P1 = np.outer(cr, [-1.0, 1.0])
+            else:
+                P0 = np.outer(cr, [0.0, 1.0])
+                P1 = None
+        else:
+            Jw = self._J * (1.0 - dr.inertia_comp)
+            fn = dr.friction_comp * self._nu
+            Ad = [[0.0, 1.0, 0.0], [0.0, (fn - self._nu) / Jw, 0.0], [0.0] * 3, [0.0, fn, 0.0]]
+            P0 = np.zeros((4, 2))  # the -r_w f_cmd part is added live in _deriv
+            P1 = None
+        return np.array(Ad), P0, P1, Jw
+
+    def _deriv(
+        self, t: float, y: np.ndarray, geo: tuple, out: np.ndarray, fd: tuple | None = None
+    ) -> tuple:
+        """dy/dt into ``out`` (cable force data ``fd`` of (y, geo) if known); returns force and
+        drive data for the W matrix: (f, fraw, L0, erate, sat or None, tau, Jw)."""
         m = self.m
-        f, fraw, L0, inv, erate = self._cable_forces(y, geo)
-        Rl, R, uT, l, AT = geo[:5]
-        W = AT @ f
-        # ---- platform, body frame (constant mass matrix) ----
-        Wl = W.tolist()
+        if fd is None:
+            fd = self._cable_forces(y, geo)
+        f = fd[0]
+        Rl, R = geo[0], geo[1]
+        W0, W1, W2, W3, W4, W5 = (geo[4] @ f).tolist()
         we = self._w_ext.tolist()
         mt = self._m_t
-        g0, g1, g2 = (self._gvec * mt).tolist()
+        g0, g1, g2 = self._mg
         c0, c1, c2 = self._c_t
+        # ---- platform, body frame (constant mass matrix) ----
         # rho = R c_t
         r0 = Rl[0][0] * c0 + Rl[0][1] * c1 + Rl[0][2] * c2
         r1 = Rl[1][0] * c0 + Rl[1][1] * c1 + Rl[1][2] * c2
         r2 = Rl[2][0] * c0 + Rl[2][1] * c1 + Rl[2][2] * c2
-        F0, F1, F2 = Wl[0] + g0 + we[0], Wl[1] + g1 + we[1], Wl[2] + g2 + we[2]
-        M0 = Wl[3] + r1 * g2 - r2 * g1 + we[3]
-        M1 = Wl[4] + r2 * g0 - r0 * g2 + we[4]
-        M2 = Wl[5] + r0 * g1 - r1 * g0 + we[5]
         w0, w1, w2 = y[9:12].tolist()
         # to body frame: x_b = R^T x
-        (Fb, Mbd, wb) = (R.T @ np.array([[F0, M0, w0], [F1, M1, w1], [F2, M2, w2]])).T.tolist()
+        (Fb, Mbd, wb) = (
+            R.T
+            @ np.array(
+                [
+                    [W0 + g0 + we[0], W3 + r1 * g2 - r2 * g1 + we[3], w0],
+                    [W1 + g1 + we[1], W4 + r2 * g0 - r0 * g2 + we[4], w1],
+                    [W2 + g2 + we[2], W5 + r0 * g1 - r1 * g0 + we[5], w2],
+                ]
+            )
+        ).T.tolist()
         # centripetal m_t wb x (wb x c), gyroscopic wb x (I_O wb)
         a0 = wb[1] * c2 - wb[2] * c1
         a1 = wb[2] * c0 - wb[0] * c2
@@ -455,7 +569,7 @@ class CdprPlant:
         h0 = I[0][0] * wb[0] + I[0][1] * wb[1] + I[0][2] * wb[2]
         h1 = I[1][0] * wb[0] + I[1][1] * wb[1] + I[1][2] * wb[2]
         h2 = I[2][0] * wb[0] + I[2][1] * wb[1] + I[2][2] * wb[2]
-        q = np.array(
+        acc_b = self._Mbinv @ np.array(
             [
                 Fb[0] - mt * (wb[1] * a2 - wb[2] * a1),
                 Fb[1] - mt * (wb[2] * a0 - wb[0] * a2),
@@ -465,49 +579,38 @@ class CdprPlant:
                 Mbd[2] - (wb[0] * h1 - wb[1] * h0),
             ]
         )
-        acc_b = self._Mbinv @ q
-        out[6:9] = R @ acc_b[:3]
-        out[9:12] = R @ acc_b[3:]
+        # back to K0: rows [dv; domega] = [acc_v; acc_w] R^T
+        np.dot(acc_b.reshape(2, 3), R.T, out=out[6:12].reshape(2, 3))
         out[0:3] = y[6:9]
         # dphi/dt = E^-1 omega
         ca, sa, cb, sb = geo[7]
         dc = (-sa * w1 + ca * w2) / cb
-        out[3] = w0 - sb * dc
-        out[4] = ca * w1 + sa * w2
-        out[5] = dc
-        # ---- winch and drive ----
-        th = y[12 : 12 + m]
-        thd = y[12 + m : 12 + 2 * m]
-        out[12 : 12 + m] = thd
-        dr = self.drive
-        rw = self._rw
-        if self._actuation == POSITION_MODE:
-            if self._dl is not None:
-                thref = self._lbase + self._dl * ((t - self._t0) / (self._T * rw))
-            else:
-                thref = self._lbase
-            eth = thref - th
-            ew = dr.kp * eth
-            ew += self._thd_ff
-            ew -= thd
-            tu = dr.kv * ew + dr.ki * y[12 + 2 * m :]
-            if dr.k_theta:
-                tu += dr.k_theta * eth
+        out[3:6] = (w0 - sb * dc, ca * w1 + sa * w2, dc)
+        # ---- winch and drive (affine per cable, begin_interval) ----
+        D = self._Ad @ y[12:].reshape(3, m)
+        D += self._C0
+        if self._C1 is not None:
+            s = (t - self._t0) * self._invT
+            if s:
+                D += s * self._C1
+        Jw = self._Jw
+        if self._actuation != POSITION_MODE:
+            rfc = self._rw * self._f_cmd
+            D[3] -= rfc
+            D[1] -= rfc / Jw
+        tu = D[3]
+        if np.abs(tu).max() > self._tmax:
             tau = np.minimum(np.maximum(tu, -self._tmax), self._tmax)
             sat = tau != tu
-            if sat.any():
-                out[12 + 2 * m :] = np.where(sat & (ew * tu > 0.0), 0.0, ew)
-            else:
-                out[12 + 2 * m :] = ew
-            Jw = self._J
+            D[1] += (tau - tu) / Jw
+            if self._actuation == POSITION_MODE:
+                D[2] = np.where(sat & (D[2] * tu > 0.0), 0.0, D[2])
         else:
-            tu = -rw * self._f_cmd + dr.friction_comp * self._nu * thd
-            tau = np.minimum(np.maximum(tu, -self._tmax), self._tmax)
-            sat = tau != tu
-            out[12 + 2 * m :] = 0.0
-            Jw = self._J * (1.0 - dr.inertia_comp)
-        out[12 + m : 12 + 2 * m] = (rw * f - self._nu * thd + tau) / Jw
-        return f, fraw, L0, inv, erate, sat, tau, Jw
+            tau = tu.copy()
+            sat = None
+        D[1] += self._rwJ * f
+        out[12:] = D[:3].reshape(-1)
+        return f, fd[1], fd[2], fd[3], sat, tau, Jw
 
     def rhs(self, t: float, y: np.ndarray) -> np.ndarray:
         """The continuous equations dy/dt = F(t, y) within the current communication interval
@@ -517,11 +620,15 @@ class CdprPlant:
         return out
 
     # ------------------------------------------------------------ W matrix
-    def _prepare(self, a: float, y: np.ndarray, geo: tuple, d: tuple) -> tuple:
-        """Data of the structured W (module docstring) for (I - a W) k = b."""
-        f, fraw, L0, inv, erate, sat, tau, Jw = d
+    def _gmatrix(self, a: float, geo: tuple, d: tuple) -> np.ndarray:
+        """G = (I - a W)^-1 of the structured W (module docstring) as an explicit n x n matrix:
+        the elimination of the module docstring applied to the identity, so each of the step's
+        linear solves is one matrix-vector product."""
+        f, fraw, L0, erate, sat, tau, Jw = d
         dr = self.drive
         rw = self._rw
+        m, n = self.m, self.n_y
+        inv = 1.0 / L0
         taut = fraw > -self.w_slack_margin
         kL = self._k * inv
         eL = self._eta * inv
@@ -530,103 +637,71 @@ class CdprPlant:
             kk = dr.kv * dr.kp + dr.k_theta
             c1 = -kk - dr.ki * a * dr.kp
             D = kk * a + dr.kv + dr.ki * (a * a * dr.kp + a)
-            if sat.any():
+            if sat is not None:
                 ok = ~sat
                 c1 = np.where(ok, c1, 0.0)
                 c2 = np.where(ok, dr.ki, 0.0)
                 D = np.where(ok, D, 0.0)
-                zc = np.where(ok, a, 0.0)
+                zc = np.where(ok, a, 0.0)[:, None]
             else:
                 c2 = dr.ki
                 zc = a
         else:
             c1 = 0.0
             c2 = 0.0
-            D = np.where(sat, 0.0, -dr.friction_comp * self._nu)
+            D = -dr.friction_comp * self._nu
+            if sat is not None:
+                D = np.where(sat, 0.0, D)
             zc = 0.0
         invW = 1.0 / (1.0 + a * (self._nu + D) / Jw)
         gW = (a * rw / Jw) * invW
         Q = a * cth + eL * rw
         rho = np.where(taut, 1.0 / (1.0 + Q * gW), 0.0)
         Keff = rho * (a * kL + eL)
+        # body-to-K0 mass matrix M0 = T Mb T^T
         R = geo[1]
         T = np.zeros((6, 6))
         T[:3, :3] = R
         T[3:, 3:] = R
         M0 = T @ self._Mb @ T.T
         AT = geo[4]
-        S = M0 + a * ((AT * Keff) @ AT.T)
-        Sinv = np.linalg.inv(S)
+        Sinv = np.linalg.inv(M0 + a * ((AT * Keff) @ AT.T))
         ca, sa, cb, sb = geo[7]
-        E = np.array([[1.0, 0.0, sb], [0.0, ca, -sa * cb], [0.0, sa, ca * cb]])
-        Einv = np.array(
-            [[1.0, -sb * -sa / cb, -sb * ca / cb], [0.0, ca, sa], [0.0, -sa / cb, ca / cb]]
-        )
         ATE = AT.copy()
-        ATE[3:] = E.T @ AT[3:]  # A [b_r; E b_phi] = [b_r; b_phi] @ ATE
+        ATE[3:] = np.array([[1.0, 0.0, sb], [0.0, ca, -sa * cb], [0.0, sa, ca * cb]]).T @ AT[3:]
         aJi = (a / Jw) * invW
-        return (
-            a,
-            AT,
-            ATE,
-            Sinv @ M0,
-            a * (Sinv @ AT),
-            a * Einv,
-            aJi * c1,
-            aJi * c2,
-            invW,
-            gW,
-            -rho * Q,
-            -rho * kL,
-            -rho * cth,
-            Keff,
-            zc,
-        )
-
-    def _solve(self, b: np.ndarray, P: tuple) -> np.ndarray:
-        """k with (I - a W) k = b (elimination of the module docstring)."""
-        a, AT, ATE, SM, SA, aEinv, cb1, cb2, invW, gW, nrQ, nrkL, nrcth, Keff, zc = P
-        m = self.m
-        bth = b[12 : 12 + m]
-        bthd = b[12 + m : 12 + 2 * m]
-        bz = b[12 + 2 * m :]
-        beta = bthd * invW + cb1 * bth + cb2 * bz
-        Fb = nrkL * (b[0:6] @ ATE) + nrcth * bth + nrQ * beta
-        kvw = SM @ b[6:12] + SA @ Fb
-        k = np.empty(self.n_y)
-        kthd = k[12 + m : 12 + 2 * m]
-        np.multiply(gW, Fb - Keff * (kvw @ AT), out=kthd)
+        # ---- elimination on B = I: rows th, dth, z of B are unit vectors ----
+        ar = self._ar
+        ith, ithd, iz = self._ith, self._ithd, self._iz
+        beta = np.zeros((m, n))
+        beta[ar, ith] = aJi * c1
+        beta[ar, ithd] = invW
+        beta[ar, iz] = aJi * c2
+        Fb = (-rho * Q)[:, None] * beta
+        Fb[:, :6] = (-rho * kL)[:, None] * ATE.T
+        Fb[ar, ith] -= rho * cth
+        kvw = (a * Sinv) @ (AT @ Fb)
+        kvw[:, 6:12] += Sinv @ M0
+        G = np.empty((n, n))
+        kthd = G[12 + m : 12 + 2 * m]
+        np.multiply(Keff[:, None], AT.T @ kvw, out=kthd)
+        np.subtract(Fb, kthd, out=kthd)
+        kthd *= gW[:, None] if isinstance(gW, np.ndarray) else gW
         kthd += beta
-        kth = k[12 : 12 + m]
-        np.multiply(a, kthd, out=kth)
-        kth += bth
-        k[0:3] = b[0:3] + a * kvw[:3]
-        k[3:6] = b[3:6] + aEinv @ kvw[3:]
-        k[6:12] = kvw
-        k[12 + 2 * m :] = bz - zc * (self._kp * kth + kthd)
-        return k
-
-    def _grading(self, n: int) -> list[float]:
-        """Substep fractions of a communication step (n equal substeps)."""
-        return [1.0 / n] * n
-
-    def _f_t(self, sat: np.ndarray, a: float) -> np.ndarray | None:
-        """gamma h df/dt (the explicit time dependence is the drive's interpolated setpoint),
-        the term of the non-autonomous Rosenbrock method; None if zero."""
-        if self._dl is None or self._actuation != POSITION_MODE:
-            return None
-        m = self.m
-        dr = self.drive
-        ff = self._thd_ff
-        ft = np.zeros(self.n_y)
-        dtau = ((dr.kv * dr.kp + dr.k_theta) / self._J) * ff
-        dz = dr.kp * ff
-        if sat.any():
-            dtau = np.where(sat, 0.0, dtau)
-            dz = np.where(sat, 0.0, dz)
-        ft[12 + m : 12 + 2 * m] = a * dtau
-        ft[12 + 2 * m :] = a * dz
-        return ft
+        kth = G[12 : 12 + m]
+        np.multiply(kthd, a, out=kth)
+        kth[ar, ith] += 1.0
+        np.multiply(kvw[:3], a, out=G[0:3])
+        Einv = [[1.0, sb * sa / cb, -sb * ca / cb], [0.0, ca, sa], [0.0, -sa / cb, ca / cb]]
+        np.dot(a * np.array(Einv), kvw[3:], out=G[3:6])
+        G[self._i6, self._i6] += 1.0
+        G[6:12] = kvw
+        kz = G[12 + 2 * m :]
+        np.multiply(kth, self._kp, out=kz)
+        kz += kthd
+        kz *= -zc
+        kz[ar, iz] += 1.0
+        return G
 
     # ---------------------------------------------------------------- stepping
     def step(self, dt: float) -> None:
@@ -639,46 +714,62 @@ class CdprPlant:
             raise PlantInputError(f"step size 'dt' must be a finite number > 0 s, got {dt!r}")
         self._check_inputs()
         n_sub = max(1, math.ceil(dt / self.internal_step - 1e-9))
-        fr = self._fractions.get(n_sub)
-        if fr is None:
-            fr = self._fractions[n_sub] = self._grading(n_sub)
+        h = dt / n_sub
+        a = GAMMA * h
         y = self._y
         geo = self._geo
         t = self._time
+        n = self.n_y
         self.begin_interval(dt)
-        k1 = np.empty(self.n_y)
-        dy2 = np.empty(self.n_y)
-        P = None
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-            for frac in fr:
-                h = dt * frac
-                a = GAMMA * h
-                d = self._deriv(t, y, geo, k1)
-                if P is None:  # W of the step start, reused by all substeps (W-method)
-                    P = self._prepare(a, y, geo, d)
-                ft = self._f_t(d[5], a)
+            f1 = np.empty(n)
+            # the cable forces of the step start are those of the last step's end
+            d = self._deriv(t, y, geo, f1, self._fd)
+            # W (hence G) of the step start, reused by all substeps (W-method)
+            G = self._gmatrix(a, geo, d)
+            ft = self._ftv
+            if ft is not None:
+                if d[4] is not None:  # saturated drives: no setpoint feedthrough
+                    ft = ft.copy()
+                    ft[12 + self.m :] *= np.tile(~d[4], 2)
+                ft = a * ft
+                Gft = G @ ft
+            geo2 = y2 = None  # the previous substep's stage-2 point
+            for i in range(n_sub):
+                if i:
+                    # y is y2 + err (below), so the stage-2 geometry corrected to first order
+                    # is exact to ~1e-11 m: saves one full kinematics evaluation per substep
+                    geo = self._geometry_near(geo2, y2, y)
+                    f1 = np.empty(n)
+                    self._deriv(t, y, geo, f1)
+                k1 = G @ f1
                 if ft is not None:
-                    k1 += ft
-                k1 = self._solve(k1, P)
-                y2 = y + h * k1
-                self._deriv(t + h, y2, self._geometry(y2), dy2)
-                dy2 -= 2.0 * k1
+                    k1 += Gft
+                y2 = k1 * h
+                y2 += y
+                geo2 = self._geometry(y2)
+                f2 = np.empty(n)
+                self._deriv(t + h, y2, geo2, f2)
+                f2 -= k1
+                f2 -= k1
                 if ft is not None:
-                    dy2 -= ft
-                k2 = self._solve(dy2, P)
-                ynew = y + h * (1.5 * k1 + 0.5 * k2)
-                err = (0.5 * h) * (k1 + k2)
-                errn = float(np.max(np.abs(err) * self._err_scale))
-                if not (errn < 1.0):  # also catches NaN
-                    raise PlantStepRejected(
-                        f"integration step rejected at t = {t:.6g} s (h = {h:.3g} s, scaled "
-                        f"local error {errn:.3g}); the state was kept at the start of the "
-                        "step, retry with a smaller dt or internal_step"
-                    )
-                y = ynew
+                    f2 -= ft
+                k2 = G @ f2
+                # y_new = y + h (3/2 k1 + 1/2 k2) = y2 + err, err = h/2 (k1 + k2)
+                err = k1 + k2
+                err *= 0.5 * h
+                e = np.abs(err)
+                if not float(e @ self._err_scale) < 1.0:  # sum bounds the max norm
+                    errn = float(np.max(e * self._err_scale))
+                    if not (errn < 1.0):  # also catches NaN
+                        raise PlantStepRejected(
+                            f"integration step rejected at t = {t:.6g} s (h = {h:.3g} s, scaled "
+                            f"local error {errn:.3g}); the state was kept at the start of the "
+                            "step, retry with a smaller dt or internal_step"
+                        )
+                y = y2 + err
                 t += h
-                geo = self._geometry(y)
-                k1 = np.empty(self.n_y)
+            geo = self._geometry(y)
             fd = self._cable_forces(y, geo)
         self._check_state(y, geo, fd[0], fd[2])
         self._y = y
@@ -689,6 +780,23 @@ class CdprPlant:
         self._update_sensor(dt)
 
     def _check_state(self, y: np.ndarray, geo: tuple, f: np.ndarray, L0: np.ndarray) -> None:
+        # one fused test for the common case, the detailed checks only if it fails
+        s = float(y.sum())
+        v = np.minimum(L0, self.force_limit_diverged - f)
+        if geo[5] is not None:
+            np.minimum(v, geo[5] - 1e-9, out=v)
+            np.minimum(v, geo[6] - self._rp2, out=v)
+        r0, r1, r2, _, p1 = y[0:5].tolist()
+        lo, hi = self._lo, self._hi
+        if (
+            math.isfinite(s)
+            and v.min() > 0.0
+            and lo[0] < r0 < hi[0]
+            and lo[1] < r1 < hi[1]
+            and lo[2] < r2 < hi[2]
+            and abs(math.cos(p1)) >= 1e-3
+        ):
+            return
         if not math.isfinite(float(y.sum()) + float(f.sum())):
             raise PlantDivergedError(
                 f"integration diverged at t = {self._time:.6g} s (non-finite state); state kept "
@@ -963,7 +1071,7 @@ class CdprPlant:
     def tau(self) -> np.ndarray:
         """Drive torques in the paper's sign (positive reeling in, Eq. 8), N m."""
         d = self._deriv(self._time, self._y, self._geo, np.empty(self.n_y))
-        return -d[6]
+        return -d[5]
 
     def energy(self) -> dict[str, float]:
         """Mechanical energy terms, J: platform kinetic, gravity potential (zero at r = 0 with the
