@@ -31,3 +31,9 @@ __all__ = [
     "StepRejected",
     "check_finite",
 ]
+
+# pythonfmu 0.7 executes the FMU's script in its module namespace at every fmi2Instantiate and
+# then drops one reference to that module dict, which it only borrowed: after enough instances the
+# dict is freed and the interpreter corrupted. Each script appends its globals() here at every
+# execution, which gives that reference back (8 bytes per instance).
+KEEP_ALIVE: list[dict] = []

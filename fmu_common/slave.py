@@ -170,6 +170,9 @@ class FmuSlave(Fmi2Slave):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
+        # pythonfmu prepends the FMU's resources folder to sys.path at every instantiation: keep
+        # one entry per folder, or a long-running host's sys.path grows with every instance
+        sys.path[:] = list(dict.fromkeys(sys.path))
         self.start_time = 0.0
         self.stop_time: float | None = None
         self.time = 0.0  # end time of the last successful step (or the start time)

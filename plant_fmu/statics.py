@@ -130,9 +130,23 @@ def static_equilibrium(
         Jl[:, 3:] = -A[:, 3:] @ angular_velocity_matrix(x[3:])
         K = (kin.AT * kl) @ Jl  # d(A^T f)/dx, elastic part
         try:
-            x = x - np.linalg.solve(K, res_v)
+            dx = np.linalg.solve(K, res_v)
         except np.linalg.LinAlgError:
             raise PlantStateError(f"static equilibrium: singular stiffness at x = {x}") from None
+        # backtracking on the residual: a full Newton step from a pose with nearly slack cables
+        # (e.g. a payload at initialization on a robot with model errors) can overshoot into a
+        # pose where cables go slack; the full step is kept whenever it lowers the residual
+        t = 1.0
+        for _ in range(30):
+            x_try = x - t * dx
+            try:
+                r_try = _wrench_residual(robot, x_try, L0, model, extra_mass, off, we)[0]
+            except ValueError:  # kinematics undefined there
+                r_try = None
+            if r_try is not None and float(np.max(np.abs(r_try))) < res:
+                break
+            t *= 0.5
+        x = x_try
     raise PlantStateError(
         f"static equilibrium did not converge (residual {res:.3g} N after {max_iter} iterations)"
     )

@@ -155,12 +155,6 @@ def test_payload_changes_gz_by_its_weight(open_fmu, plant_fmu: Path) -> None:
     np.testing.assert_allclose(_out(plant, G), before, atol=1e-6)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="plant_fmu.statics.static_equilibrium: the undamped Newton iteration from x0 diverges "
-    "with the table2 anchor errors as soon as a payload is on at initialization (0.1 kg is "
-    "enough): 'only 5 cables taut'. A backtracking line search on |A^T f + g| fixes it.",
-)
 def test_payload_at_initialization_starts_in_equilibrium(open_fmu, plant_fmu: Path) -> None:
     plant = open_fmu(plant_fmu)
     _init(plant, strings={"preset": "table2"}, payload_mass=PAYLOAD)
@@ -343,18 +337,18 @@ def test_freed_instances_leave_no_slave_or_model_behind(loop_growth) -> None:
         o
         for o in gc.get_objects()
         if type(o).__name__ == "CdprPlant"
-        and type(o).__module__ in ("cdpr_plant_fmu", "plant_fmu.model")
+        and type(o).__module__ in ("plant_fmu.slave", "plant_fmu.model")
     ]
     assert alive == []
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="pythonfmu 0.7.0's binary leaks ~20 kB per fmi2Instantiate (it re-executes the slave "
-    "script into a namespace it never releases and adds one sys.path entry per instance); "
-    "measured ~21 MB per 1,000 instantiate/free cycles, also without the project's shim",
-)
 def test_instantiate_free_loop_does_not_grow_memory(loop_growth) -> None:
+    """1,000 instantiate/free cycles grow RSS by less than 5 MB.
+
+    pythonfmu 0.7 re-executes the FMU's script at every fmi2Instantiate; with the slave class in
+    the script that leaked ~21 MB per 1,000 cycles (a class object per instance), with the thin
+    script that only imports the class (plant_fmu/cdpr_plant_fmu.py) about 4 MB remain.
+    """
     print(f"RSS growth over 1,000 instantiate/free cycles: {loop_growth['rss_mb']:.1f} MB")
     assert loop_growth["rss_mb"] < 5.0
 

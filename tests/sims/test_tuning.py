@@ -335,20 +335,21 @@ def test_cli_without_fmus_says_build(tmp_path, capsys):
 
 # --- co-simulation ------------------------------------------------------------------------------
 
-_PLANT = PROJECT_ROOT / "build" / "fmus" / "CdprPlant.fmu"
 
+def test_step_experiment_in_cosimulation(built_fmus):
+    """The P-only step experiment on the plant FMU: the mean force follows Eq. 16's static gain.
 
-@pytest.mark.skipif(
-    not _PLANT.is_file(),
-    reason=f"needs the built plant FMU {_PLANT} (the plant is not written yet; "
-    "then run `cdpr-fcn build`)",
-)
-def test_step_experiment_in_cosimulation():
-    data = run_step_experiment(1.0, 15.0, 20.0, 0.5, 1.5, fmu_dir=_PLANT.parent)
-    assert data.time.size == 1501 and data.K_p == 1.0
+    With the cables as springs of stiffness k_c / l and Eq. 19's offsets, G(0) = 1 on this
+    plant, so a P-only loop moves the mean force by K_p / (1 + K_p) of the f_ref step.
+    """
+    K_p = 0.1
+    data = run_step_experiment(K_p, 15.0, 20.0, 0.5, 1.5, fmu_dir=built_fmus["CdprPlant"].parent)
+    assert data.time.size == 1501 and data.K_p == K_p
     assert data.f_ref[0] == 15.0 and data.f_ref[-1] == 20.0
     assert data.step_index == 500
-    # the mean force follows the step at least partly, and the model fits
-    assert data.f_mean[-1] - data.f_mean[400] > 0.5
-    res = tune(data)
-    assert res["fit_r2"] > 0.9
+    rise = data.f_mean[-100:].mean() - data.f_mean[400:500].mean()
+    assert rise == pytest.approx(5.0 * K_p / (1.0 + K_p), rel=0.05)
+    # this plant answers within a few ms and rings near the sampling rate: no low-order model
+    # with a dead time fits it, and the tool says so instead of designing from a bad fit
+    with pytest.raises(ValueError, match="does not fit"):
+        tune(data, w_gc=14.3, phi_m=90.0, K_i=14.3)

@@ -1,0 +1,148 @@
+"""The slave of ``FcnController.fmu``: thin FMI glue over :class:`FcnController`.
+
+Inputs ``x_des[1..6]`` (desired pose: m, rad), ``f[1..m]`` (measured cable forces, N), ``f_ref``
+(N). Outputs ``l_cmd[1..m]`` (m), ``alpha[1..m-n]``, ``beta[1..m-n]`` (N), ``p``, ``f_mean``,
+``alpha_norm``, ``beta_norm``. Parameters ``enable_fcn`` (false: the plain IK controller),
+``K_p``, ``K_i``, ``K_d``, ``p_scale``, ``f_min``, ``f_max``, ``k_c``, ``kinematics`` ("point" or
+"pulley"), ``robot_file`` (empty: the shipped IPAnema Mini), ``sample_time`` (s).
+
+Timing: the controller is discrete with a fixed sample time. ``fmi2DoStep(t, h)`` with h = n
+sample times runs n cycles on the inputs set at t; the outputs are then those of the last cycle.
+Any other h is refused with an error that names the sample time.
+
+The interface size m is fixed when the FMU is built (the IPAnema Mini's m = 8); a
+``robot_file`` with another number of cables is refused at initialization.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from pythonfmu import DefaultExperiment
+
+from cdpr import KINEMATIC_MODELS, Robot, inverse_kinematics, ipanema_mini
+from fcn_fmu.algorithm import PAPER_GAINS
+from fcn_fmu.algorithm import FcnController as FcnAlgorithm
+from fmu_common import FmuSlave
+
+POSE_UNITS = ("m", "m", "m", "rad", "rad", "rad")
+_NOMINAL = ipanema_mini()
+M = _NOMINAL.m
+N_NULL = _NOMINAL.m - _NOMINAL.n
+
+
+class FcnController(FmuSlave):
+    """Inverse kinematics with the nullspace force correction (Figure 3 of the paper)."""
+
+    description = "IK controller with nullspace force correction (FCN) for a CDPR"
+    # hosts such as fmpy.simulate_fmu take their communication step from here
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=0.001)
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        robot = _NOMINAL
+        self.add_parameter("enable_fcn", True, description="false: plain inverse kinematics (IK)")
+        self.add_parameter("K_p", PAPER_GAINS["K_p"], description="PID proportional gain (Eq. 15)")
+        self.add_parameter(
+            "K_i", PAPER_GAINS["K_i"], unit="1/s", description="PID integral gain (Eq. 15)"
+        )
+        self.add_parameter(
+            "K_d", PAPER_GAINS["K_d"], unit="s", description="PID derivative gain (Eq. 15)"
+        )
+        self.add_parameter(
+            "p_scale", PAPER_GAINS["p_scale"], unit="1/N", description="slope of p (Eq. 12)"
+        )
+        self.add_parameter("f_min", robot.f_min, unit="N", description="lower force limit (Eq. 4)")
+        self.add_parameter("f_max", robot.f_max, unit="N", description="upper force limit (Eq. 4)")
+        self.add_parameter(
+            "k_c", robot.k_c, unit="N", description="specific cable stiffness for Eq. 19"
+        )
+        self.add_parameter("kinematics", "pulley", description="kinematic model: point or pulley")
+        self.add_parameter(
+            "robot_file", "", description="robot TOML file; empty: the shipped IPAnema Mini"
+        )
+        # the instance attribute shadows FmuSlave.sample_time, so check_sample_time uses it
+        self.add_parameter(
+            "sample_time", robot.cycle_time, unit="s", description="controller cycle time"
+        )
+        self.add_vector_input("x_des", np.zeros(6), unit=POSE_UNITS, description="desired pose")
+        self.add_vector_input(
+            "f", np.full(M, robot.f_ref), unit="N", description="measured cable forces"
+        )
+        self.add_input("f_ref", robot.f_ref, unit="N", description="desired force level (Eq. 9)")
+        self.add_vector_output(
+            "l_cmd", np.zeros(M), unit="m", description="commanded cable lengths l + Delta l"
+        )
+        self.add_vector_output(
+            "alpha", np.zeros(N_NULL), unit="N", description="desired nullspace force change"
+        )
+        self.add_vector_output(
+            "beta", np.zeros(N_NULL), unit="N", description="PID output in the nullspace"
+        )
+        self.add_output("p", 1.0, description="force limit violation measure (Eq. 12)")
+        self.add_output("f_mean", robot.f_ref, unit="N", description="mean cable force (Eq. 20)")
+        self.add_output("alpha_norm", 0.0, unit="N", description="|alpha|")
+        self.add_output("beta_norm", 0.0, unit="N", description="|beta|")
+        self.algorithm: FcnAlgorithm | None = None
+
+    def initialize(self, start_time: float) -> None:
+        """Build the controller from the final parameters; output the IK lengths of x_des."""
+        if self.kinematics not in KINEMATIC_MODELS:
+            raise ValueError(
+                f"parameter kinematics must be one of {KINEMATIC_MODELS}, got {self.kinematics!r}"
+            )
+        robot = Robot.from_file(self.robot_file) if self.robot_file else _NOMINAL
+        if robot.m != M:
+            raise ValueError(
+                f"robot_file {self.robot_file!r} has m = {robot.m} cables; this FMU was built "
+                f"for m = {M}"
+            )
+        if not self.sample_time > 0.0:
+            raise ValueError(f"parameter sample_time must be > 0, got {self.sample_time}")
+        self.algorithm = FcnAlgorithm(
+            robot,
+            kinematics=self.kinematics,
+            enable_fcn=self.enable_fcn,
+            K_p=self.K_p,
+            K_i=self.K_i,
+            K_d=self.K_d,
+            p_scale=self.p_scale,
+            f_ref=self.f_ref,
+            f_min=self.f_min,
+            f_max=self.f_max,
+            k_c=self.k_c,
+            sample_time=self.sample_time,
+        )
+        self.l_cmd[:] = inverse_kinematics(robot, self.x_des, self.kinematics).l
+        self.f_mean = float(np.mean(self.f))
+
+    def step(self, current_time: float, step_size: float) -> None:
+        """Run the controller cycles that fit in the communication step."""
+        if self.algorithm is None:
+            raise RuntimeError("fmi2DoStep before fmi2ExitInitializationMode")
+        cycles = self.check_sample_time(step_size)
+        for _ in range(cycles):
+            out = self.algorithm.step(self.x_des, self.f, self.f_ref)
+        self.l_cmd[:] = out.l_cmd
+        self.alpha[:] = out.alpha
+        self.beta[:] = out.beta
+        self.p = out.p
+        self.f_mean = out.f_mean
+        self.alpha_norm = out.alpha_norm
+        self.beta_norm = out.beta_norm
+
+    def get_internal_state(self) -> Any:
+        """N_old and the PID state: all the controller carries from cycle to cycle."""
+        a = self.algorithm
+        if a is None:
+            return None
+        pid = a.pid
+        return (a.N, a.beta, a.f_ref, pid.integral, pid.derivative, pid.previous)
+
+    def set_internal_state(self, state: Any) -> None:
+        """Restore what :meth:`get_internal_state` saved."""
+        if state is None or self.algorithm is None:
+            return
+        a = self.algorithm
+        a.N, a.beta, a.f_ref, a.pid.integral, a.pid.derivative, a.pid.previous = state

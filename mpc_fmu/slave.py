@@ -1,0 +1,182 @@
+"""The slave of ``MpcController.fmu``: thin FMI glue over
+:class:`mpc_fmu.algorithm.MpcController` (the MPC baseline of Section 4.2).
+
+Inputs ``x_des[1..6]`` (desired pose: m, rad), ``x[1..6]`` and ``xd[1..6]`` (the platform's
+measured pose and twist [v; omega], omega in K0: m/s, rad/s), ``f[1..m]`` (measured forces, N).
+Outputs ``f_cmd[1..m]`` (commanded cable forces for the plant in force actuation mode, N),
+``p`` (Eq. 12 of the *measured* forces f, as the FCN controller reports it, so that Figure 6
+compares like with like; the command itself always satisfies Eq. 4), ``f_mean`` (Eq. 20 of the
+measured forces, N), ``qp_iterations`` and ``qp_status`` (Integer):
+
+    0 solved; 1 QP infeasible (f_min > f_max); 2 iteration limit; 3 solver failure;
+    4 prediction model undefined at the measured state; 5 non-finite or out-of-bounds solution.
+
+On any non-zero status the command is the last feasible one, and the FMU logs a warning (with
+the status and the reason) through the FMI logger; the step itself succeeds, so the master
+carries on and sees the status output.
+
+Parameters: ``horizon`` (prediction steps N), ``blocks`` (move-blocking blocks Nc), ``q_pos``,
+``q_rot``, ``q_vel``, ``q_angvel``, ``w_f``, ``w_df`` (cost weights), ``f_min``, ``f_max``,
+``f_ref`` (N; f_min, f_max and f_ref are tunable between steps), ``p_scale`` (Eq. 12),
+``kinematics``, ``solver`` (daqp or osqp), ``robot_file`` (empty: the shipped IPAnema
+Mini), ``sample_time`` (s, default 1 ms). Defaults and their reasons: mpc_fmu/algorithm.py and
+docs/mpc.md.
+
+Timing: ``fmi2DoStep(t, h)`` with h = n sample times runs n cycles on the inputs set at t (the
+reference is extrapolated over them from the desired velocity and acceleration, which are
+estimated from the x_des samples of successive communication points); any other h is refused.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from pythonfmu.enums import Fmi2Status
+
+from cdpr import KINEMATIC_MODELS, Robot, ipanema_mini
+from fcn_fmu.algorithm import PAPER_GAINS
+from fmu_common import FmuSlave
+from mpc_fmu.algorithm import DEFAULTS, MpcWeights, ReferenceEstimator
+from mpc_fmu.algorithm import MpcController as MpcAlgorithm
+from mpc_fmu.qp import SOLVED
+
+POSE_UNITS = ("m", "m", "m", "rad", "rad", "rad")
+TWIST_UNITS = ("m/s", "m/s", "m/s", "rad/s", "rad/s", "rad/s")
+_NOMINAL = ipanema_mini()
+M = _NOMINAL.m
+_W = MpcWeights()
+
+
+class MpcController(FmuSlave):
+    """Model predictive force controller (Santos et al.; Section 4.2 of the paper)."""
+
+    description = "MPC baseline for a CDPR: QP over cable forces with hard force limits"
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        robot = _NOMINAL
+        self.add_parameter("horizon", DEFAULTS["horizon"], description="prediction steps N")
+        self.add_parameter("blocks", DEFAULTS["blocks"], description="move-blocking blocks Nc")
+        self.add_parameter("q_pos", _W.q_pos, unit="1/m2", description="position error weight")
+        self.add_parameter("q_rot", _W.q_rot, unit="1/rad2", description="angle error weight")
+        self.add_parameter("q_vel", _W.q_vel, unit="s2/m2", description="velocity error weight")
+        self.add_parameter(
+            "q_angvel", _W.q_angvel, unit="s2/rad2", description="angular velocity error weight"
+        )
+        self.add_parameter("w_f", _W.w_f, unit="1/N2", description="|f - f_ref| weight (Eq. 9)")
+        self.add_parameter("w_df", _W.w_df, unit="1/N2", description="force variation weight")
+        self.add_parameter(
+            "f_min", robot.f_min, unit="N", description="lower force limit (Eq. 4)", tunable=True
+        )
+        self.add_parameter(
+            "f_max", robot.f_max, unit="N", description="upper force limit (Eq. 4)", tunable=True
+        )
+        self.add_parameter(
+            "f_ref", robot.f_ref, unit="N", description="desired force level (Eq. 9)", tunable=True
+        )
+        self.add_parameter(
+            "p_scale", PAPER_GAINS["p_scale"], unit="1/N", description="slope of p (Eq. 12)"
+        )
+        self.add_parameter("kinematics", "pulley", description="kinematic model: point or pulley")
+        self.add_parameter("solver", DEFAULTS["solver"], description="QP solver: daqp or osqp")
+        self.add_parameter(
+            "robot_file", "", description="robot TOML file; empty: the shipped IPAnema Mini"
+        )
+        # the instance attribute shadows FmuSlave.sample_time, so check_sample_time uses it
+        self.add_parameter(
+            "sample_time", DEFAULTS["sample_time"], unit="s", description="controller cycle time"
+        )
+        self.add_vector_input("x_des", np.zeros(6), unit=POSE_UNITS, description="desired pose")
+        self.add_vector_input("x", np.zeros(6), unit=POSE_UNITS, description="measured pose")
+        self.add_vector_input(
+            "xd", np.zeros(6), unit=TWIST_UNITS, description="measured twist [v; omega in K0]"
+        )
+        self.add_vector_input(
+            "f", np.full(M, robot.f_ref), unit="N", description="measured cable forces"
+        )
+        self.add_vector_output(
+            "f_cmd", np.full(M, robot.f_ref), unit="N", description="commanded cable forces"
+        )
+        self.add_output("p", 1.0, description="force limit violation of the measured f (Eq. 12)")
+        self.add_output("f_mean", robot.f_ref, unit="N", description="mean measured force (Eq. 20)")
+        self.add_output("qp_iterations", 0, description="QP solver iterations of the last cycle")
+        self.add_output(
+            "qp_status",
+            0,
+            description="0 solved, 1 infeasible, 2 iteration limit, 3 solver failure, "
+            "4 model undefined, 5 invalid solution (non-zero: last feasible command held)",
+        )
+        self.algorithm: MpcAlgorithm | None = None
+        self.reference = ReferenceEstimator()
+        self.failures = 0
+
+    def initialize(self, start_time: float) -> None:
+        """Build the controller from the final parameters; f_cmd starts at the clipped f."""
+        if self.kinematics not in KINEMATIC_MODELS:
+            raise ValueError(
+                f"parameter kinematics must be one of {KINEMATIC_MODELS}, got {self.kinematics!r}"
+            )
+        robot = Robot.from_file(self.robot_file) if self.robot_file else _NOMINAL
+        if robot.m != M:
+            raise ValueError(
+                f"robot_file {self.robot_file!r} has m = {robot.m} cables; this FMU was built "
+                f"for m = {M}"
+            )
+        self.algorithm = MpcAlgorithm(
+            robot,
+            horizon=self.horizon,
+            blocks=self.blocks,
+            sample_time=self.sample_time,
+            weights=MpcWeights(
+                self.q_pos, self.q_rot, self.q_vel, self.q_angvel, self.w_f, self.w_df
+            ),
+            f_ref=self.f_ref,
+            f_min=self.f_min,
+            f_max=self.f_max,
+            p_scale=self.p_scale,
+            kinematics=self.kinematics,
+            solver=self.solver,
+        )
+        self.reference.reset()
+        self.f_cmd[:] = np.clip(self.f, self.f_min, self.f_max)
+        self.f_mean = float(np.mean(self.f))
+
+    def step(self, current_time: float, step_size: float) -> None:
+        """Run the controller cycles that fit in the communication step."""
+        a = self.algorithm
+        if a is None:
+            raise RuntimeError("fmi2DoStep before fmi2ExitInitializationMode")
+        cycles = self.check_sample_time(step_size)
+        # tunable limits and force level: the algorithm reads them every cycle
+        a.f_min, a.f_max, a.f_ref = float(self.f_min), float(self.f_max), float(self.f_ref)
+        xd_des, xdd_des = self.reference.update(self.x_des, step_size)
+        for j in range(cycles):
+            x_ref = self.x_des + (j * a.T) * xd_des + (0.5 * (j * a.T) ** 2) * xdd_des
+            out = a.step(x_ref, self.x, self.xd, self.f, xd_des + (j * a.T) * xdd_des, xdd_des)
+            if out.status != SOLVED:
+                self.failures += 1
+                self.log(
+                    f"[{self.instance_name}] t={current_time + j * a.T:.6g} s: qp_status "
+                    f"{out.status}: {out.message}",
+                    Fmi2Status.warning,
+                )
+        self.f_cmd[:] = out.f_cmd
+        self.p = out.p
+        self.f_mean = out.f_mean
+        self.qp_iterations = int(out.iterations)
+        self.qp_status = int(out.status)
+
+    def get_internal_state(self) -> Any:
+        """The last feasible command and the x_des history (the QP warm start is rebuilt)."""
+        if self.algorithm is None:
+            return None
+        return (self.algorithm.get_state(), list(self.reference.history), self.failures)
+
+    def set_internal_state(self, state: Any) -> None:
+        """Restore what :meth:`get_internal_state` saved."""
+        if state is None or self.algorithm is None:
+            return
+        algo_state, history, self.failures = state
+        self.algorithm.set_state(algo_state)
+        self.reference.history = list(history)

@@ -1,0 +1,201 @@
+"""The slave of ``CdprPlant.fmu``: thin FMI glue over :class:`plant_fmu.CdprPlant`.
+
+The slave class is named ``CdprPlant`` because pythonfmu takes the model identifier from it; the
+model class is imported as ``PlantModel``.
+
+Inputs: ``l_cmd[1..m]`` (m, position mode), ``f_cmd[1..m]`` (N, force mode), ``payload_mass``
+(kg), ``payload_offset[1..3]`` (m, platform frame), ``w_ext[1..6]`` (N, N m, fixed frame).
+Outputs: ``f[1..m]`` (measured cable forces, N), ``l[1..m]`` (m), ``theta[1..m]`` (rad),
+``r[1..3]`` (m), ``phi[1..3]`` (rad), ``v[1..3]`` (m/s), ``omega[1..3]`` (rad/s), ``g_xyz[1..3]``
+(Eq. 22, N).
+Parameters: ``actuation`` (0 position, 1 force), ``robot_file`` (empty: the shipped IPAnema
+Mini), ``kinematics``, the model errors (``preset``: empty = the robot file's
+``[model_errors]``, or "none", "table2"; plus ``k_c_rel``, ``mass_error``,
+``zero_offset[1..m]``, ``anchor_error[1..3m]`` added on top of the preset), the initial pose
+``x0[1..6]``, ``internal_step`` (s) and the sensor settings.
+
+Start: at the end of initialization the plant rests in the static equilibrium of the true plant
+for the commanded lengths. If the host left ``l_cmd`` at its start values (the nominal IK of the
+default ``x0``) but moved ``x0``, the command becomes the nominal IK of ``x0``, so the FMU run
+alone with no inputs rests where it is.
+
+Any step size is accepted (the model takes ceil(h / internal_step) substeps). A failure returns
+an error status with the model's message through the FMI logger; a step the integrator rejects
+(``PlantStepRejected``: a smaller step could succeed) is reported as such.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+from pythonfmu import DefaultExperiment
+
+from cdpr import KINEMATIC_MODELS, Robot, inverse_kinematics, ipanema_mini
+from fmu_common import FmuSlave, StepRejected
+from plant_fmu import CdprPlant as PlantModel
+from plant_fmu import PlantStepRejected, SensorParams
+from plant_fmu.params import errors_from_robot
+from plant_fmu.presets import preset_errors
+
+_NOMINAL = ipanema_mini()
+M = _NOMINAL.m
+_L_START = inverse_kinematics(_NOMINAL, np.zeros(6), "pulley").l
+POSE_UNITS = ("m", "m", "m", "rad", "rad", "rad")
+WRENCH_UNITS = ("N", "N", "N", "N.m", "N.m", "N.m")
+
+
+class CdprPlant(FmuSlave):
+    """The CDPR plant (Section 2.1 of the paper) as an FMI 2.0 co-simulation slave."""
+
+    description = "CDPR plant: Newton-Euler platform, Kelvin-Voigt cables, servo winches"
+    # hosts such as fmpy.simulate_fmu take their communication step from here
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=0.001)
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        robot = _NOMINAL
+        self.add_parameter("actuation", 0, description="0: track l_cmd, 1: produce f_cmd")
+        self.add_parameter(
+            "robot_file", "", description="robot TOML file; empty: the shipped IPAnema Mini"
+        )
+        self.add_parameter("kinematics", "pulley", description="cable model: point or pulley")
+        self.add_parameter(
+            "preset", "", description="model-error preset: none, table2; empty: robot file"
+        )
+        self.add_parameter("k_c_rel", 0.0, description="extra relative error of the true k_c")
+        self.add_parameter("mass_error", 0.0, unit="kg", description="extra platform mass error")
+        self.add_vector_parameter(
+            "zero_offset", np.zeros(M), unit="m", description="extra cable-length zero offsets"
+        )
+        self.add_vector_parameter(
+            "anchor_error",
+            np.zeros(3 * M),
+            unit="m",
+            description="extra anchor errors, cable by cable [dx, dy, dz]",
+        )
+        self.add_vector_parameter(
+            "x0", np.zeros(6), unit=POSE_UNITS, description="initial pose [r; Cardan angles]"
+        )
+        self.add_parameter(
+            "internal_step", 5e-4, unit="s", description="maximum internal integration step"
+        )
+        self.add_parameter("sensor_bias", 0.0, unit="N", description="force sensor bias")
+        self.add_parameter("sensor_noise_std", 0.0, unit="N", description="force sensor noise")
+        self.add_parameter(
+            "sensor_filter_tau", 0.0, unit="s", description="force sensor low-pass time constant"
+        )
+        self.add_parameter("sensor_seed", 0, description="seed of the sensor noise")
+
+        self.add_vector_input("l_cmd", _L_START, unit="m", description="commanded cable lengths")
+        self.add_vector_input(
+            "f_cmd", np.full(M, robot.f_ref), unit="N", description="commanded cable forces"
+        )
+        self.add_input("payload_mass", 0.0, unit="kg", description="mass placed on the platform")
+        self.add_vector_input(
+            "payload_offset",
+            np.zeros(3),
+            unit="m",
+            description="payload centre of mass in the platform frame",
+        )
+        self.add_vector_input(
+            "w_ext", np.zeros(6), unit=WRENCH_UNITS, description="external wrench, fixed frame"
+        )
+
+        self.add_vector_output("f", np.zeros(M), unit="N", description="measured cable forces")
+        self.add_vector_output("l", np.zeros(M), unit="m", description="cable lengths")
+        self.add_vector_output("theta", np.zeros(M), unit="rad", description="motor angles")
+        self.add_vector_output("r", np.zeros(3), unit="m", description="platform position")
+        self.add_vector_output("phi", np.zeros(3), unit="rad", description="Cardan angles")
+        self.add_vector_output("v", np.zeros(3), unit="m/s", description="platform velocity")
+        self.add_vector_output(
+            "omega", np.zeros(3), unit="rad/s", description="angular velocity, fixed frame"
+        )
+        self.add_vector_output(
+            "g_xyz", np.zeros(3), unit="N", description="platform force from the cables (Eq. 22)"
+        )
+        self.model: PlantModel | None = None
+
+    def initialize(self, start_time: float) -> None:
+        """Build the model from the final parameters and start it in static equilibrium."""
+        if self.kinematics not in KINEMATIC_MODELS:
+            raise ValueError(
+                f"parameter kinematics must be one of {KINEMATIC_MODELS}, got {self.kinematics!r}"
+            )
+        robot = Robot.from_file(self.robot_file) if self.robot_file else _NOMINAL
+        if robot.m != M:
+            raise ValueError(
+                f"robot_file {self.robot_file!r} has m = {robot.m} cables; this FMU was built "
+                f"for m = {M}"
+            )
+        errors = preset_errors(self.preset, robot) if self.preset else errors_from_robot(robot)
+        anchor, zero = errors.arrays(M)
+        errors = replace(
+            errors,
+            anchor=anchor + self.anchor_error.reshape(M, 3),
+            zero_offset=zero + self.zero_offset,
+            k_c_rel=errors.k_c_rel + self.k_c_rel,
+            mass=errors.mass + self.mass_error,
+        )
+        sensor = SensorParams(
+            bias=self.sensor_bias,
+            noise_std=self.sensor_noise_std,
+            filter_tau=self.sensor_filter_tau,
+            seed=int(self.sensor_seed),
+        )
+        x0 = self.x0.copy()
+        if np.array_equal(self.l_cmd, _L_START) and np.any(x0 != 0.0):
+            self.l_cmd[:] = inverse_kinematics(robot, x0, self.kinematics).l
+        model = PlantModel(
+            robot,
+            x0=x0,
+            errors=errors,
+            sensor=sensor,
+            kinematics=self.kinematics,
+            internal_step=self.internal_step,
+        )
+        model.actuation = int(self.actuation)
+        self._apply_inputs(model)
+        model.reset(self.l_cmd.copy())
+        self.model = model
+        self._read_outputs()
+
+    def _apply_inputs(self, model: PlantModel) -> None:
+        model.l_cmd = self.l_cmd
+        model.f_cmd = self.f_cmd
+        model.payload_mass = self.payload_mass
+        model.payload_offset = self.payload_offset
+        model.w_ext = self.w_ext
+
+    def _read_outputs(self) -> None:
+        m = self.model
+        self.f[:] = m.f
+        self.l[:] = m.l
+        self.theta[:] = m.theta
+        self.r[:] = m.r
+        self.phi[:] = m.phi
+        self.v[:] = m.v
+        self.omega[:] = m.omega
+        self.g_xyz[:] = m.g_xyz
+
+    def step(self, current_time: float, step_size: float) -> None:
+        """Advance the model by one communication step with the current inputs."""
+        if self.model is None:
+            raise RuntimeError("fmi2DoStep before fmi2ExitInitializationMode")
+        self._apply_inputs(self.model)
+        try:
+            self.model.step(step_size)
+        except PlantStepRejected as exc:
+            # the model kept its state: the host may retry with a smaller step (fmi2Discard)
+            raise StepRejected(str(exc)) from exc
+        self._read_outputs()
+
+    def get_internal_state(self) -> Any:
+        """The model's full state vector (integrator, drives, sensor filter, noise generator)."""
+        return None if self.model is None else self.model.get_state()
+
+    def set_internal_state(self, state: Any) -> None:
+        """Restore the model's state vector."""
+        if state is not None and self.model is not None:
+            self.model.set_state(state)
