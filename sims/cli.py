@@ -308,7 +308,7 @@ def _add_run_commands(sub: Any) -> None:
         "remove it. Keys: f_mean, f_mean_w, p, p_w, dr_mm, alpha_settle_s.",
     )
     d.add_argument("--position", choices=("r0", "r1", "r2"), required=True)
-    d.add_argument("--controller", choices=("ik", "fcn"), required=True)
+    d.add_argument("--controller", choices=("ik", "fcn", "mpc"), required=True)
     d.add_argument("--out", metavar="DIR", help="write the run's CSV and JSON summary here")
     common(d)
     d.set_defaults(func=_cmd_run)
@@ -321,7 +321,7 @@ def _add_run_commands(sub: Any) -> None:
     )
     t.add_argument("--target", choices=("r1", "r2", "r3"), required=True)
     t.add_argument("--speed", type=float, required=True, metavar="V", help="peak speed, m/s")
-    t.add_argument("--controller", choices=("ik", "fcn"), required=True)
+    t.add_argument("--controller", choices=("ik", "fcn", "mpc"), required=True)
     t.add_argument("--out", metavar="DIR", help="write the run's CSV and JSON summary here")
     common(t)
     t.set_defaults(func=_cmd_run)

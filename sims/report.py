@@ -109,6 +109,41 @@ def _figure8(runs: dict[tuple[str, float, str], dict[str, Any]], path: Path) -> 
     plt.close(fig)
 
 
+def _figure6(results: dict[str, tuple[dict[str, Any], Result]], path: Path) -> None:
+    """Figure 6 analogue: FCN vs MPC on trajectory 3 at 1 m/s (forces, p, deviation)."""
+    plt = _plt()
+    fig, ax = plt.subplots(4, 1, figsize=(8, 10), sharex=True)
+    colours = {"fcn": "tab:red", "mpc": "tab:green"}
+    for row, ctrl in enumerate(("fcn", "mpc")):
+        summary, res = results[ctrl]
+        t, f = res.time, res.vector("Plant", "f")
+        c = colours[ctrl]
+        ax[row].plot(t, f, color=c, lw=0.5, alpha=0.6)
+        ax[row].plot(t, f.mean(axis=1), color="k", lw=2.0, label=f"{ctrl.upper()} mean force")
+        ax[row].axhline(10.0, color="0.4", ls=":")
+        ax[row].axhline(25.0, color="0.4", ls=":")
+        ax[row].set_ylabel(f"{ctrl.upper()} forces [N]")
+        p = 1.0 + 2.0 * np.maximum(0.0, np.maximum(f.max(axis=1) - 25.0, 10.0 - f.min(axis=1)))
+        ax[2].plot(t, p, color=c, label=ctrl.upper())
+        dev = np.linalg.norm(
+            res.vector("Plant", "r") - res.vector("Trajectory", "x_des")[:, :3], axis=1
+        )
+        ax[3].plot(t, dev * 1e3, color=c, label=ctrl.upper())
+        for a in ax:
+            for tb in summary["phase_times"]:
+                a.axvline(tb, color="0.7", lw=0.8, ls="--")
+    ax[2].set_ylabel("p (Eq. 12)")
+    ax[3].set_ylabel("|r - r_des| [mm]")
+    ax[3].set_xlabel("time [s]")
+    for a in ax:
+        a.legend(fontsize=7, loc="upper left")
+        a.grid(alpha=0.3)
+    fig.suptitle("FCN vs MPC, trajectory 3 (r0 -> r3) at 1 m/s: Figure 6 analogue")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def _series(summary: dict[str, Any], res: Result) -> dict[str, Any]:
     """Per-sample series for Figure 8: distance along the line and the four quantities."""
     if summary["speed"] == 0.0:
@@ -146,6 +181,7 @@ def reproduce(
     settings: Settings | None = None,
     *,
     speeds: tuple[float, ...] = SPEEDS,
+    cost_cycles: int = 3000,
     log: Any = print,
 ) -> dict[str, Any]:
     """Run the whole evaluation into ``out_dir``; returns the summary (also ``summary.json``)."""
@@ -182,15 +218,99 @@ def reproduce(
                     f"p_max {summary['p_max']:.2f}"
                 )
     _figure8(fig8, out_dir / "figure8_trajectories.png")
+    fig6 = {}
+    for ctrl in ("fcn", "mpc"):
+        summary, res = trajectory("r3", 1.0, ctrl, settings, out_dir=runs_dir)
+        summary["phase_times"] = _phase_times("r3", 1.0)
+        fig6[ctrl] = (summary, res)
+        log(
+            f"comparison r3 1 m/s {ctrl}: f_dev_mean {summary['f_dev_mean']:.2f} N, "
+            f"p_mean {summary['p_mean']:.2f}, pos_err_max {summary['pos_err_max_mm']:.1f} mm"
+        )
+    _figure6(fig6, out_dir / "figure6_fcn_vs_mpc.png")
+    cost = _cost(cost_cycles)
+    log(f"cost: fcn {cost['fcn_step_us']} us, mpc {cost['mpc_step_us']} us per cycle")
     wall = time.perf_counter() - t0
     summary = {
         "table2": [dict(v, paper=PAPER_TABLE2[k]) for k, v in table2.items()],
         "trajectories": [{k: v for k, v in s.items() if k != "poses"} for s in traj.values()],
+        "comparison": {k: v[0] for k, v in fig6.items()},
+        "cost": cost,
         "reproduce_wall_s": wall,
     }
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     _write_report(out_dir, table2, traj, wall, settings)
+    _append_comparison(out_dir / "report.md", {k: v[0] for k, v in fig6.items()}, cost)
     return summary
+
+
+def _phase_times(target: str, speed: float) -> tuple[float, ...]:
+    """Start of acceleration, cruise, deceleration and the stop, as the trajectory runs them."""
+    from sims.scenarios import _pose
+    from trajectory_fmu.profile import DEFAULT_A_MAX, PointToPoint
+
+    return PointToPoint(_pose("r0"), _pose(target), speed, DEFAULT_A_MAX, 0.5).phase_times
+
+
+def _cost(cycles: int) -> dict[str, Any]:
+    """Per-cycle compute time of FCN and MPC, one process, one harness (sims.bench)."""
+    from sims.bench import bench_fcn_step, bench_mpc, machine_info
+
+    cost: dict[str, Any] = {**bench_fcn_step(cycles), **bench_mpc(cycles)}
+    cost["fcn_mpc_cost_ratio"] = round(cost["fcn_step_us"] / cost["mpc_step_us"], 4)
+    cost["machine"] = machine_info()
+    return cost
+
+
+def _append_comparison(report: Path, comp: dict[str, dict[str, Any]], cost: dict[str, Any]) -> None:
+    lines = [
+        "## FCN versus MPC (Figure 6 analogue)",
+        "",
+        "Trajectory 3 (r0 -> r3, ending outside the wrench-feasible workspace) at 1 m/s. The MPC "
+        "(`MpcController.fmu`, docs/mpc.md) commands cable forces; the plant then runs in force "
+        "actuation. The dashed lines mark the start of the acceleration, cruise and "
+        "deceleration phases and the stop.",
+        "",
+        "| method | f_dev_mean [N] | p_mean | p_max | deviation from the trajectory, max [mm] |",
+        "|---|---|---|---|---|",
+    ]
+    for ctrl, s in comp.items():
+        lines.append(
+            f"| {ctrl.upper()} | {_fmt(s['f_dev_mean'])} | {_fmt(s['p_mean'])} | "
+            f"{_fmt(s['p_max'])} | {_fmt(s['pos_err_max_mm'], 1)} |"
+        )
+    horizons = sorted(
+        (int(k.rsplit("_h", 1)[1]), v) for k, v in cost.items() if k.startswith("mpc_step_us_h")
+    )
+    lines += [
+        "",
+        "![Figure 6 analogue](figure6_fcn_vs_mpc.png)",
+        "",
+        "The paper (Section 4.2): both keep the forces close to f_ref; FCN follows the commanded "
+        "trajectory even where the forces leave their limits, while MPC keeps them feasible and, "
+        "once the motion ends outside the wrench-feasible workspace, moves the platform to where "
+        "it can find feasible forces.",
+        "",
+        "### Computational cost",
+        "",
+        "Median wall time of one controller cycle, same harness, same process "
+        f"({cost['machine']}):",
+        "",
+        "| | median [us] | p99 [us] |",
+        "|---|---|---|",
+        f"| FCN (IK + Algorithms 1, 2 + PID + offsets) | {cost['fcn_step_us']} | "
+        f"{cost['fcn_step_p99_us']} |",
+        f"| MPC (default horizon) | {cost['mpc_step_us']} | {cost['mpc_step_p99_us']} |",
+        "",
+        f"fcn_mpc_cost_ratio = {cost['fcn_mpc_cost_ratio']} (the paper: 0.21, i.e. 79 % less).",
+        "",
+        "MPC cost against its horizon (steps of 1 ms): "
+        + ", ".join(f"N = {h}: {v} us" for h, v in horizons)
+        + ".",
+        "",
+    ]
+    with report.open("a") as fh:
+        fh.write("\n".join(lines))
 
 
 def _write_report(

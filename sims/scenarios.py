@@ -20,7 +20,7 @@ import numpy as np
 from cdpr import POSITIONS
 from fcn_fmu.algorithm import force_limit_violation
 from sims.master import Result, SystemSpec, read_ssd, simulate, write_csv
-from sims.systems import FCN_LOOP_SSD
+from sims.systems import FCN_LOOP_SSD, MPC_LOOP_SSD
 from trajectory_fmu.profile import DEFAULT_A_MAX, PointToPoint
 
 __all__ = [
@@ -34,7 +34,7 @@ __all__ = [
 ]
 
 PAYLOAD_MASS = 2.916  # kg, Section 4.3
-CONTROLLERS = ("ik", "fcn")
+CONTROLLERS = ("ik", "fcn", "mpc")
 DEFAULT_FMU_DIR = Path("build/fmus")
 
 
@@ -60,15 +60,19 @@ def _pose(name_or_xyz: str | tuple[float, float, float]) -> np.ndarray:
 def _params(settings: Settings, controller: str, x_start: np.ndarray) -> dict[str, Any]:
     if controller not in CONTROLLERS:
         raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
-    p: dict[str, Any] = {
-        "Controller.enable_fcn": controller == "fcn",
-        "Plant.preset": settings.preset,
-    }
+    p: dict[str, Any] = {"Plant.preset": settings.preset}
+    if controller != "mpc":
+        p["Controller.enable_fcn"] = controller == "fcn"
     for i, v in enumerate(x_start, start=1):
         p[f"Plant.x0[{i}]"] = float(v)
         p[f"Trajectory.x_start[{i}]"] = float(v)
     p.update(settings.parameters)
     return p
+
+
+def _system(settings: Settings, controller: str) -> SystemSpec:
+    """The closed loop of a controller: the FCN/IK loop, or the MPC's force-actuated loop."""
+    return read_ssd(MPC_LOOP_SSD if controller == "mpc" else settings.system)
 
 
 def _run(
@@ -183,7 +187,13 @@ def disturbance(
         off = min(max((t - t_remove) / ramp, 0.0), 1.0)
         return mass * (on - off)
 
-    res, wall = _run(settings, params, stop, inputs={"Plant.payload_mass": payload})
+    res, wall = _run(
+        settings,
+        params,
+        stop,
+        inputs={"Plant.payload_mass": payload},
+        system=_system(settings, controller),
+    )
     before = _stationary(res, t_place - window, t_place)
     loaded = _stationary(res, t_remove - window, t_remove)
     summary = {
@@ -245,7 +255,7 @@ def trajectory(
     params.update(settings.parameters)
     t_stop = profile.t_end
     stop = float(np.ceil((t_stop + t_after) / settings.step) * settings.step)
-    res, wall = _run(settings, params, stop)
+    res, wall = _run(settings, params, stop, system=_system(settings, controller))
     summary = _motion_summary(res, t_start, t_stop, controller)
     summary.update(
         {
@@ -300,7 +310,7 @@ def static_line(
     """
     settings = settings or Settings()
     x0, x1 = _pose("r0"), _pose(target)
-    spec = read_ssd(settings.system)
+    spec = _system(settings, controller)
     spec = replace(
         spec,
         components=[c for c in spec.components if c.name != "Trajectory"],
@@ -337,8 +347,14 @@ def static_line(
                 "s_mm": float(s_points[k] * length * 1e3),
                 "f_mean": float(f.mean()),
                 "p": _p(f),
-                "alpha_norm": float(res["Controller.alpha_norm"][w].mean()),
-                "beta_norm": float(res["Controller.beta_norm"][w].mean()),
+                **{
+                    key: (
+                        float(res[f"Controller.{key}"][w].mean())
+                        if f"Controller.{key}" in res.names
+                        else None
+                    )
+                    for key in ("alpha_norm", "beta_norm")
+                },
             }
         )
     summary = {

@@ -16,6 +16,9 @@ from xml.sax.saxutils import quoteattr
 __all__ = [
     "SYSTEMS_DIR",
     "FCN_LOOP_SSD",
+    "MPC_LOOP_SSD",
+    "mpc_loop_ssd",
+    "write_systems",
     "LOOP_GAINS",
     "SsdComponent",
     "system_ssd",
@@ -24,6 +27,7 @@ __all__ = [
 
 SYSTEMS_DIR = Path(__file__).resolve().parent / "systems"
 FCN_LOOP_SSD = SYSTEMS_DIR / "CdprFcn.ssd"
+MPC_LOOP_SSD = SYSTEMS_DIR / "CdprMpc.ssd"
 
 SSD_NS = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC_NS = "http://ssp-standard.org/SSP1/SystemStructureCommon"
@@ -165,3 +169,46 @@ def fcn_loop_ssd(m: int = 8, n: int = 6) -> str:
         + [("Plant", f"f[{i}]", "Controller", f"f[{i}]") for i in range(1, m + 1)]
     )
     return system_ssd("CdprFcn", [traj, ctrl, plant], connections, stop_time=2.0)
+
+
+def mpc_loop_ssd(m: int = 8) -> str:
+    """The MPC baseline's loop: Trajectory -> Controller (MPC) <-> Plant in force actuation.
+
+    The MPC needs state feedback: Plant.r, Plant.phi -> Controller.x; Plant.v, Plant.omega ->
+    Controller.xd (omega, the angular velocity in the fixed frame); Plant.f -> Controller.f;
+    Controller.f_cmd -> Plant.f_cmd, with the plant's ``actuation`` = 1 (force mode).
+    """
+    traj = SsdComponent("Trajectory", "Trajectory.fmu", outputs=_vec("x_des", 6))
+    ctrl = SsdComponent(
+        "Controller",
+        "MpcController.fmu",
+        inputs=_vec("x_des", 6) + _vec("x", 6) + _vec("xd", 6) + _vec("f", m),
+        outputs=_vec("f_cmd", m),
+    )
+    plant_out = _vec("f", m) + _vec("r", 3) + _vec("phi", 3) + _vec("v", 3) + _vec("omega", 3)
+    plant = SsdComponent(
+        "Plant",
+        "CdprPlant.fmu",
+        inputs=_vec("f_cmd", m),
+        outputs=plant_out,
+        parameters={"actuation": 1, "preset": "table2"},
+    )
+    feedback = [("r", "x", 0), ("phi", "x", 3), ("v", "xd", 0), ("omega", "xd", 3)]
+    connections = (
+        [("Trajectory", f"x_des[{i}]", "Controller", f"x_des[{i}]") for i in range(1, 7)]
+        + [("Controller", f"f_cmd[{i}]", "Plant", f"f_cmd[{i}]") for i in range(1, m + 1)]
+        + [("Plant", f"f[{i}]", "Controller", f"f[{i}]") for i in range(1, m + 1)]
+        + [
+            ("Plant", f"{src}[{i}]", "Controller", f"{dst}[{i + off}]")
+            for src, dst, off in feedback
+            for i in range(1, 4)
+        ]
+    )
+    return system_ssd("CdprMpc", [traj, ctrl, plant], connections, stop_time=2.0)
+
+
+def write_systems() -> list[Path]:
+    """(Re)write the shipped .ssd files from their generators."""
+    FCN_LOOP_SSD.write_text(fcn_loop_ssd())
+    MPC_LOOP_SSD.write_text(mpc_loop_ssd())
+    return [FCN_LOOP_SSD, MPC_LOOP_SSD]

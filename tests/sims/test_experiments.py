@@ -121,3 +121,35 @@ def test_fcn_converges_without_exact_model_parameters(settings):
         # alpha back to (near) zero before the weight is placed
         t = res.time
         assert res["Controller.alpha_norm"][(t > 1.5) & (t < 2.0)].max() < 0.05
+
+
+@pytest.fixture(scope="module")
+def comparison(settings: Settings) -> dict[str, tuple[dict, object]]:
+    return {ctrl: trajectory("r3", 1.0, ctrl, settings) for ctrl in ("fcn", "mpc")}
+
+
+def test_mpc_commands_feasible_forces_at_every_step(comparison):
+    """Section 4.2: the MPC's force limits are hard constraints of its QP."""
+    _, res = comparison["mpc"]
+    f_cmd = res.vector("Controller", "f_cmd")
+    assert f_cmd.min() >= 10.0 - 1e-6 and f_cmd.max() <= 25.0 + 1e-6
+
+
+def test_fcn_follows_the_trajectory_mpc_returns_to_feasible_forces(comparison):
+    """Outside the workspace at the end of trajectory 3, FCN holds the commanded pose with
+    forces beyond their limits; MPC keeps them feasible and leaves the commanded pose."""
+    (s_fcn, r_fcn), (s_mpc, r_mpc) = comparison["fcn"], comparison["mpc"]
+    t = r_fcn.time
+    end = t > t[-1] - 0.2
+    dev = {
+        name: np.linalg.norm(
+            res.vector("Plant", "r")[end] - res.vector("Trajectory", "x_des")[end, :3], axis=1
+        ).mean()
+        for name, res in (("fcn", r_fcn), ("mpc", r_mpc))
+    }
+    assert dev["fcn"] < 0.01 < dev["mpc"]  # m: FCN on the commanded pose, MPC 10+ mm away
+    f_fcn, f_mpc = r_fcn.vector("Plant", "f")[end], r_mpc.vector("Plant", "f")[end]
+    assert f_fcn.min() < 10.0 or f_fcn.max() > 25.0
+    assert f_mpc.min() > 9.0 and f_mpc.max() < 26.0
+    # both keep the mean force near f_ref during the motion
+    assert s_fcn["f_dev_mean"] < 10.0 and s_mpc["f_dev_mean"] < 10.0
