@@ -20,6 +20,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from cdpr import POSITIONS
 from cdpr.kinematics import inverse_kinematics
 from cdpr.robot import Robot
 
@@ -29,9 +30,8 @@ from .statics import calibration, ik_static_forces
 
 __all__ = ["PRESETS", "preset_errors", "fit_table2", "table2_report", "TABLE2_IK"]
 
-R0 = np.array([0.0, 0.0, 0.0])
-R1 = np.array([0.18, 0.14, 0.10])
-R2 = np.array([0.18, 0.0, 0.0])
+# the positions of Table 2 (Eq. 21), from the one place they are defined
+_TABLE2_POSITIONS = {name: np.array(POSITIONS[name]) for name in ("r0", "r1", "r2")}
 
 # Table 2 of the paper, IK rows: position -> (mean force N, p)
 TABLE2_IK = {"r0": (17.32, 1.0), "r1": (12.66, 15.37), "r2": (28.68, 27.48)}
@@ -91,7 +91,7 @@ def table2_report(robot: Robot, errors: ModelErrors, model: str = "pulley") -> d
     """{position: (mean force, p, forces)} of the static IK controller at r0, r1, r2."""
     cal = calibration(robot, model)
     out = {}
-    for name, r in (("r0", R0), ("r1", R1), ("r2", R2)):
+    for name, r in _TABLE2_POSITIONS.items():
         s = ik_static_forces(robot, errors, r, model, calib=cal)
         out[name] = (s.mean, s.p, s.f)
     return out
@@ -118,7 +118,7 @@ def fit_table2(
         anchor, shift = unpack(p)
         err = ModelErrors(anchor=anchor, zero_offset=_zero_offsets_for(robot, anchor, shift, model))
         out = []
-        for name, r in (("r0", R0), ("r1", R1), ("r2", R2)):
+        for name, r in _TABLE2_POSITIONS.items():
             try:
                 s = ik_static_forces(robot, err, r, model, calib=cal)
                 mean, pv = s.mean, s.p
