@@ -4,13 +4,14 @@ cable-driven parallel robots. Plain numpy/scipy; no FMI in here."""
 from .kinematics import (
     KINEMATIC_MODELS,
     Kinematics,
+    check_model,
     forward_kinematics,
     inverse_kinematics,
     length_jacobian,
     structure_matrix,
 )
 from .pose import angular_velocity_matrix, cardan_angles, rotation_matrix, split_pose
-from .robot import IPANEMA_MINI_FILE, Robot, RobotFileError, ipanema_mini
+from .robot import IPANEMA_MINI_FILE, Robot, RobotFileError, ipanema_mini, load_robot
 
 # Trajectory end points of Eq. 21 (m), all at orientation R = I.
 R0 = (0.0, 0.0, 0.0)
@@ -23,6 +24,8 @@ __all__ = [
     "Robot",
     "RobotFileError",
     "ipanema_mini",
+    "load_robot",
+    "check_model",
     "IPANEMA_MINI_FILE",
     "Kinematics",
     "KINEMATIC_MODELS",

@@ -41,6 +41,7 @@ __all__ = [
     "length_jacobian",
     "forward_kinematics",
     "exit_points",
+    "check_model",
     "KINEMATIC_MODELS",
 ]
 
@@ -90,9 +91,10 @@ def structure_matrix(u: np.ndarray, Rb: np.ndarray) -> np.ndarray:
     return AT
 
 
-def _check_model(model: str) -> None:
+def check_model(model: str, name: str = "kinematics model") -> None:
+    """Raise ValueError (naming ``name``) unless ``model`` is one of :data:`KINEMATIC_MODELS`."""
     if model not in KINEMATIC_MODELS:
-        raise ValueError(f"kinematics model must be one of {KINEMATIC_MODELS}, got {model!r}")
+        raise ValueError(f"{name} must be one of {KINEMATIC_MODELS}, got {model!r}")
 
 
 def inverse_kinematics(
@@ -107,7 +109,7 @@ def inverse_kinematics(
 
     Eqs. 1 and 2 for ``model="point"``; the pulley model of the module docstring otherwise.
     """
-    _check_model(model)
+    check_model(model)
     if x is not None:
         x = np.asarray(x, dtype=float)
         if x.shape != (6,):
@@ -174,7 +176,7 @@ def forward_kinematics(
     Starts from ``x0`` (default: the origin). With m > 6 cables the problem is overdetermined;
     for consistent lengths the residual vanishes and the solution is exact near x0.
     """
-    _check_model(model)
+    check_model(model)
     l = np.asarray(l, dtype=float)
     if l.shape != (robot.m,):
         raise ValueError(f"cable lengths must have shape ({robot.m},), got {l.shape}")

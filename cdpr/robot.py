@@ -8,14 +8,14 @@ from __future__ import annotations
 
 import tomllib
 from dataclasses import dataclass, field, fields, replace
-from functools import cached_property
+from functools import cache, cached_property
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["Robot", "RobotFileError", "ipanema_mini", "IPANEMA_MINI_FILE"]
+__all__ = ["Robot", "RobotFileError", "ipanema_mini", "load_robot", "IPANEMA_MINI_FILE"]
 
 N_DOF = 6
 
@@ -83,6 +83,13 @@ class Robot:
     def m(self) -> int:
         """Number of cables."""
         return self.a.shape[0]
+
+    def __post_init__(self) -> None:
+        # a Robot is shared (ipanema_mini() is cached): its arrays must not change under anyone
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, np.ndarray):
+                value.setflags(write=False)
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Robot):
@@ -285,6 +292,26 @@ class Robot:
         return np.concatenate([force, moment])
 
 
+@cache
 def ipanema_mini() -> Robot:
-    """The shipped IPAnema Mini description (Table 1 and Section 4 of the paper)."""
+    """The shipped IPAnema Mini description (Table 1 and Section 4 of the paper).
+
+    Loaded once per process (a Robot is immutable); ``Robot.from_file(IPANEMA_MINI_FILE)`` reads
+    the file again.
+    """
     return Robot.from_file(IPANEMA_MINI_FILE)
+
+
+def load_robot(path: str | Path | None = None, *, m: int | None = None) -> Robot:
+    """The robot of a file, or the shipped IPAnema Mini for an empty path.
+
+    With ``m`` given, a robot with another number of cables is refused: an FMU's interface
+    (``f[1..m]``, ``l_cmd[1..m]``) is fixed when it is built.
+    """
+    robot = Robot.from_file(path) if path else ipanema_mini()
+    if m is not None and robot.m != m:
+        raise RobotFileError(
+            f"robot_file {str(path)!r} has m = {robot.m} cables; this interface is built for "
+            f"m = {m}"
+        )
+    return robot

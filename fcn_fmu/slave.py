@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 from pythonfmu import DefaultExperiment
 
-from cdpr import KINEMATIC_MODELS, Robot, inverse_kinematics, ipanema_mini
+from cdpr import check_model, inverse_kinematics, ipanema_mini, load_robot
 from fcn_fmu.algorithm import PAPER_GAINS
 from fcn_fmu.algorithm import FcnController as FcnAlgorithm
 from fmu_common import FmuSlave
@@ -88,16 +88,8 @@ class FcnController(FmuSlave):
 
     def initialize(self, start_time: float) -> None:
         """Build the controller from the final parameters; output the IK lengths of x_des."""
-        if self.kinematics not in KINEMATIC_MODELS:
-            raise ValueError(
-                f"parameter kinematics must be one of {KINEMATIC_MODELS}, got {self.kinematics!r}"
-            )
-        robot = Robot.from_file(self.robot_file) if self.robot_file else _NOMINAL
-        if robot.m != M:
-            raise ValueError(
-                f"robot_file {self.robot_file!r} has m = {robot.m} cables; this FMU was built "
-                f"for m = {M}"
-            )
+        check_model(self.kinematics, "parameter kinematics")
+        robot = load_robot(self.robot_file, m=M)
         if not self.sample_time > 0.0:
             raise ValueError(f"parameter sample_time must be > 0, got {self.sample_time}")
         self.algorithm = FcnAlgorithm(

@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 from pythonfmu.enums import Fmi2Status
 
-from cdpr import KINEMATIC_MODELS, Robot, ipanema_mini
+from cdpr import check_model, ipanema_mini, load_robot
 from fcn_fmu.algorithm import PAPER_GAINS
 from fmu_common import FmuSlave
 from mpc_fmu.algorithm import DEFAULTS, MpcWeights, ReferenceEstimator
@@ -113,16 +113,8 @@ class MpcController(FmuSlave):
 
     def initialize(self, start_time: float) -> None:
         """Build the controller from the final parameters; f_cmd starts at the clipped f."""
-        if self.kinematics not in KINEMATIC_MODELS:
-            raise ValueError(
-                f"parameter kinematics must be one of {KINEMATIC_MODELS}, got {self.kinematics!r}"
-            )
-        robot = Robot.from_file(self.robot_file) if self.robot_file else _NOMINAL
-        if robot.m != M:
-            raise ValueError(
-                f"robot_file {self.robot_file!r} has m = {robot.m} cables; this FMU was built "
-                f"for m = {M}"
-            )
+        check_model(self.kinematics, "parameter kinematics")
+        robot = load_robot(self.robot_file, m=M)
         self.algorithm = MpcAlgorithm(
             robot,
             horizon=self.horizon,

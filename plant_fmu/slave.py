@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 from pythonfmu import DefaultExperiment
 
-from cdpr import KINEMATIC_MODELS, Robot, inverse_kinematics, ipanema_mini
+from cdpr import check_model, inverse_kinematics, ipanema_mini, load_robot
 from fmu_common import FmuSlave, StepRejected
 from plant_fmu import CdprPlant as PlantModel
 from plant_fmu import PlantStepRejected, SensorParams
@@ -119,16 +119,8 @@ class CdprPlant(FmuSlave):
 
     def initialize(self, start_time: float) -> None:
         """Build the model from the final parameters and start it in static equilibrium."""
-        if self.kinematics not in KINEMATIC_MODELS:
-            raise ValueError(
-                f"parameter kinematics must be one of {KINEMATIC_MODELS}, got {self.kinematics!r}"
-            )
-        robot = Robot.from_file(self.robot_file) if self.robot_file else _NOMINAL
-        if robot.m != M:
-            raise ValueError(
-                f"robot_file {self.robot_file!r} has m = {robot.m} cables; this FMU was built "
-                f"for m = {M}"
-            )
+        check_model(self.kinematics, "parameter kinematics")
+        robot = load_robot(self.robot_file, m=M)
         errors = preset_errors(self.preset, robot) if self.preset else errors_from_robot(robot)
         anchor, zero = errors.arrays(M)
         errors = replace(
