@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from sims.master import Result
-from sims.scenarios import Settings, disturbance, trajectory
+from sims.scenarios import NOMINAL, Settings, disturbance, p_measure, trajectory
 
 __all__ = ["PAPER_TABLE2", "SPEEDS", "TARGETS", "reproduce"]
 
@@ -62,7 +62,7 @@ def _figure7(results: dict[str, Result], t_place: float, path: Path) -> None:
         g = res.vector("Plant", "g_xyz")
         for j, ls in zip(range(3), ("-", "--", ":"), strict=True):
             ax[3].plot(t, g[:, j] - g[k0, j], color=c, ls=ls, label=f"{ctrl.upper()} g_{'xyz'[j]}")
-    ax[0].axhline(17.5, color="k", lw=0.8, ls="--", label="f_ref")
+    ax[0].axhline(NOMINAL.f_ref, color="k", lw=0.8, ls="--", label="f_ref")
     ax[0].set_ylabel("cable forces [N]")
     ax[1].set_ylabel("[N]")
     ax[2].set_ylabel("|Delta r| [mm]")
@@ -95,7 +95,7 @@ def _figure8(runs: dict[tuple[str, float, str], dict[str, Any]], path: Path) -> 
                 ax[row, col].plot(
                     s, data[key], color=colours[ctrl], ls=styles[speed], lw=1.2, label=label
                 )
-        ax[0, col].axhline(17.5, color="k", lw=0.8)
+        ax[0, col].axhline(NOMINAL.f_ref, color="k", lw=0.8)
         ax[0, col].set_title(f"r0 -> {target}")
         ax[3, col].set_xlabel("distance along the line [mm] (after the stop: at the end)")
     for row, name in enumerate(("mean force [N]", "p (Eq. 12)", "|alpha| [N]", "|beta| [N]")):
@@ -120,10 +120,10 @@ def _figure6(results: dict[str, tuple[dict[str, Any], Result]], path: Path) -> N
         c = colours[ctrl]
         ax[row].plot(t, f, color=c, lw=0.5, alpha=0.6)
         ax[row].plot(t, f.mean(axis=1), color="k", lw=2.0, label=f"{ctrl.upper()} mean force")
-        ax[row].axhline(10.0, color="0.4", ls=":")
-        ax[row].axhline(25.0, color="0.4", ls=":")
+        ax[row].axhline(NOMINAL.f_min, color="0.4", ls=":")
+        ax[row].axhline(NOMINAL.f_max, color="0.4", ls=":")
         ax[row].set_ylabel(f"{ctrl.upper()} forces [N]")
-        p = 1.0 + 2.0 * np.maximum(0.0, np.maximum(f.max(axis=1) - 25.0, 10.0 - f.min(axis=1)))
+        p = p_measure(f)
         ax[2].plot(t, p, color=c, label=ctrl.upper())
         dev = np.linalg.norm(
             res.vector("Plant", "r") - res.vector("Trajectory", "x_des")[:, :3], axis=1
@@ -156,7 +156,7 @@ def _series(summary: dict[str, Any], res: Result) -> dict[str, Any]:
             },
         }
     f = res.vector("Plant", "f")
-    p = 1.0 + 2.0 * np.maximum(0.0, np.maximum(f.max(axis=1) - 25.0, 10.0 - f.min(axis=1)))
+    p = p_measure(f)
     return {
         "s_mm": res["Trajectory.s"] * 1e3,
         "series": {

@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from cdpr import POSITIONS
-from fcn_fmu.algorithm import force_limit_violation
+from cdpr import POSITIONS, ipanema_mini
+from fcn_fmu.algorithm import PAPER_GAINS, force_limit_violation
 from sims.master import Result, SystemSpec, read_ssd, simulate, write_csv
 from sims.systems import FCN_LOOP_SSD, MPC_LOOP_SSD
 from trajectory_fmu.profile import DEFAULT_A_MAX, PointToPoint
@@ -30,6 +30,7 @@ __all__ = [
     "trajectory",
     "static_line",
     "settle_time",
+    "p_measure",
     "CONTROLLERS",
 ]
 
@@ -141,8 +142,19 @@ def _stationary(res: Result, t0: float, t1: float) -> dict[str, float]:
     return {"f": f, "r": r}
 
 
-def _p(f: np.ndarray, f_min: float = 10.0, f_max: float = 25.0, p_scale: float = 2.0) -> float:
-    return 1.0 + p_scale * force_limit_violation(f, f_min, f_max)
+# the force limits, level and p_scale the experiments are judged by: the robot's, and the paper's
+# p_scale (Section 4.1), whatever a controller under test uses internally
+NOMINAL = ipanema_mini()
+P_SCALE = PAPER_GAINS["p_scale"]
+
+
+def p_measure(f: np.ndarray) -> np.ndarray | float:
+    """Eq. 12's p of cable forces f, (m,) or one row per sample (k, m)."""
+    f = np.asarray(f)
+    if f.ndim == 1:
+        return 1.0 + P_SCALE * force_limit_violation(f, NOMINAL.f_min, NOMINAL.f_max)
+    viol = np.maximum(f.max(axis=1) - NOMINAL.f_max, NOMINAL.f_min - f.min(axis=1))
+    return 1.0 + P_SCALE * np.maximum(0.0, viol)
 
 
 def _save(out_dir: Path | None, name: str, res: Result, summary: dict[str, Any]) -> None:
@@ -202,8 +214,8 @@ def disturbance(
         "controller": controller,
         "f_mean": float(before["f"].mean()),
         "f_mean_w": float(loaded["f"].mean()),
-        "p": _p(before["f"]),
-        "p_w": _p(loaded["f"]),
+        "p": p_measure(before["f"]),
+        "p_w": p_measure(loaded["f"]),
         "dr_mm": float(np.linalg.norm(loaded["r"] - before["r"]) * 1e3),
         "alpha_settle_s": (
             settle_time(res.time, res["Controller.alpha_norm"], t_place, t_end=t_remove)
@@ -271,17 +283,15 @@ def trajectory(
     return summary, res
 
 
-def _motion_summary(
-    res: Result, t_start: float, t_stop: float, controller: str, f_ref: float = 17.5
-) -> dict[str, Any]:
+def _motion_summary(res: Result, t_start: float, t_stop: float, controller: str) -> dict[str, Any]:
     t = res.time
     f = res.vector("Plant", "f")
-    p = 1.0 + 2.0 * np.maximum(0.0, np.maximum(f.max(axis=1) - 25.0, 10.0 - f.min(axis=1)))
+    p = p_measure(f)
     motion = (t >= t_start) & (t <= t_stop)
     r = res.vector("Plant", "r")
     r_des = res.vector("Trajectory", "x_des")[:, :3]
     return {
-        "f_dev_mean": float(np.abs(f[motion].mean(axis=1) - f_ref).mean()),
+        "f_dev_mean": float(np.abs(f[motion].mean(axis=1) - NOMINAL.f_ref).mean()),
         "p_mean": float(p[motion].mean()),
         "p_max": float(p[motion].max()),
         "pos_err_max_mm": float(np.linalg.norm(r - r_des, axis=1).max() * 1e3),
@@ -346,7 +356,7 @@ def static_line(
             {
                 "s_mm": float(s_points[k] * length * 1e3),
                 "f_mean": float(f.mean()),
-                "p": _p(f),
+                "p": p_measure(f),
                 **{
                     key: (
                         float(res[f"Controller.{key}"][w].mean())
@@ -362,7 +372,7 @@ def static_line(
         "target": target,
         "speed": 0.0,
         "controller": controller,
-        "f_dev_mean": float(np.mean([abs(r["f_mean"] - 17.5) for r in rows])),
+        "f_dev_mean": float(np.mean([abs(r["f_mean"] - NOMINAL.f_ref) for r in rows])),
         "p_mean": float(np.mean([r["p"] for r in rows])),
         "p_max": float(max(r["p"] for r in rows)),
         "pos_err_max_mm": None,
