@@ -179,6 +179,7 @@ class FmuSlave(Fmi2Slave):
         self.error: str | None = None  # set by a failure; sticky until reset/state restore
         self.step_rejected = False  # the last do_step raised StepRejected
         self._real_inputs: list[tuple[str, Callable[[], Any]]] = []
+        self._real_access: tuple[dict, dict] | None = None
         # Registered first, so it has value reference 0; the build records it for the shim anyway.
         self.register_variable(
             Integer(
@@ -516,13 +517,47 @@ class FmuSlave(Fmi2Slave):
         self.step(current_time, step_size)
 
     def _check_inputs(self) -> None:
-        if self.check_inputs_finite:
+        if not self.check_inputs_finite:
+            return
+        # one sum over all Real inputs is finite exactly when every input is (or it overflowed):
+        # the per-variable check, which names the culprit, runs only when it is not
+        total = 0.0
+        for _, get in self._real_inputs:
+            value = get()
+            total += value if isinstance(value, float) else float(np.sum(value))
+        if not math.isfinite(total):
             for name, get in self._real_inputs:
                 check_finite(f"input {name}", get())
 
+    def _real_accessors(self) -> tuple[dict[int, Callable[[], Any]], dict[int, Callable]]:
+        """{vr: getter}, {vr: setter} of the Real variables, built once (after registration)."""
+        if self._real_access is None:
+            reals = {vr: v for vr, v in self.vars.items() if isinstance(v, Real)}
+            self._real_access = (
+                {vr: v.getter for vr, v in reals.items()},
+                {vr: v.setter for vr, v in reals.items() if v.setter is not None},
+            )
+        return self._real_access
+
+    def get_real(self, vrs: list[int]) -> list[float]:
+        """pythonfmu's getter without its per-variable type dispatch (the hot path of a master).
+
+        An unknown or non-Real reference takes pythonfmu's own path and its error.
+        """
+        getters = self._real_accessors()[0]
+        try:
+            return [float(getters[vr]()) for vr in vrs]
+        except KeyError:
+            return super().get_real(vrs)
+
     def set_real(self, vrs: list[int], values: list[float]) -> None:
         """pythonfmu's setter under the error guard (an exception here would be fatal)."""
-        self._guarded("fmi2SetReal", super().set_real, vrs, values)
+        setters = self._real_accessors()[1]
+        try:
+            for vr, value in zip(vrs, values, strict=True):
+                setters[vr](value)
+        except Exception:  # redo it on the guarded path, which logs what is wrong
+            self._guarded("fmi2SetReal", super().set_real, vrs, values)
 
     def set_integer(self, vrs: list[int], values: list[int]) -> None:
         """pythonfmu's setter under the error guard (an exception here would be fatal)."""
