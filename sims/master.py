@@ -379,7 +379,8 @@ def simulate(
         # Leave initialization component by component along the connections, each after its
         # inputs were set from the initial outputs of those already initialized: the
         # controller's first command is then the one for the trajectory's start pose, not for
-        # its inputs' start values (which would kick the plant at t = 0).
+        # its inputs' start values (which would kick the plant at t = 0). A feedback loop is
+        # cut in the order of the .ssd: the component listed first leaves first.
         pending, done = list(instances), set()
         while pending:
             ready = [c for c in pending if all(r[0] in done for r in routes if r[2] == c)]

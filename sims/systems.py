@@ -204,7 +204,9 @@ def mpc_loop_ssd(m: int = 8) -> str:
             for i in range(1, 4)
         ]
     )
-    return system_ssd("CdprMpc", [traj, ctrl, plant], connections, stop_time=2.0)
+    # The plant is listed before the MPC: the master breaks the initialization cycle in file
+    # order, and the MPC's first command must come from the plant's initial forces and state.
+    return system_ssd("CdprMpc", [traj, plant, ctrl], connections, stop_time=2.0)
 
 
 def write_systems() -> list[Path]:
