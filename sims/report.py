@@ -375,5 +375,52 @@ def _write_report(
         "returns to 0 about half a second after the stop, and that the IK behaviour is nearly "
         "the same for all three dynamic speeds.",
         "",
+        *_discussion(table2, traj),
     ]
     (out_dir / "report.md").write_text("\n".join(lines))
+
+
+def _discussion(
+    table2: dict[tuple[str, str], dict[str, Any]],
+    traj: dict[tuple[str, float, str], dict[str, Any]],
+) -> list[str]:
+    """The paper's claims checked on this run's numbers (computed, not asserted)."""
+    pairs = [(k[:2], v) for k, v in traj.items() if k[2] == "fcn"]
+    closer = sum(v["f_dev_mean"] < traj[(*key, "ik")]["f_dev_mean"] for key, v in pairs)
+    p_lower = sum(v["p_mean"] <= traj[(*key, "ik")]["p_mean"] for key, v in pairs)
+    dist = [(pos, table2[(pos, "fcn")], table2[(pos, "ik")]) for pos in POSITIONS]
+    d_closer = sum(
+        abs(f[k] - NOMINAL.f_ref) < abs(i[k] - NOMINAL.f_ref)
+        for _, f, i in dist
+        for k in ("f_mean", "f_mean_w")
+    )
+    settles = [v["alpha_settle_s"] for key, v in pairs if key[1] > 0]
+    settled = [s for s in settles if s is not None]
+    ik_spread = max(
+        max(traj[(t, v, "ik")]["f_dev_mean"] for v in SPEEDS if v > 0)
+        - min(traj[(t, v, "ik")]["f_dev_mean"] for v in SPEEDS if v > 0)
+        for t in TARGETS
+    )
+    lines = [
+        "## The paper's claims on these numbers",
+        "",
+        f"- FCN's mean force is closer to f_ref than IK's in {closer} of {len(pairs)} "
+        f"trajectory runs and in {d_closer} of {2 * len(dist)} stationary disturbance states; "
+        f"FCN's mean p is no higher than IK's in {p_lower} of {len(pairs)} runs.",
+        f"- After the stop of a dynamic run, |alpha| settled in {len(settled)} of "
+        f"{len(settles)} runs"
+        + (f", after {min(settled):.2f} to {max(settled):.2f} s" if settled else "")
+        + " (the paper: about 0.5 s).",
+        f"- IK's mean force deviation differs by at most {ik_spread:.2f} N between the three "
+        "dynamic speeds of one trajectory (the paper: almost identical behaviour).",
+        "- Differences to expect against the paper: the plant is a model (Section 2.1 with "
+        "assumed drive gains, pulleys and inertia, and the fitted `table2` model errors that "
+        "make IK drift as in Table 2), and its force response to a length change has almost no "
+        "lag, unlike the paper's robot; the co-simulation's FCN gains are therefore the paper's "
+        "K_i with K_p and K_d from its Eqs. 17/18 applied to this plant (sims/systems.py), not "
+        "the paper's K_p = 0.206 and K_d = 0.0063, which make this loop chatter or diverge. "
+        "The static deflection under the weight (dr) is smaller than the measured 0.31 mm since "
+        "the model has no compliance in drives, pulleys or frame and no creep.",
+        "",
+    ]
+    return lines
