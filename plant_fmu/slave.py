@@ -35,7 +35,7 @@ from pythonfmu import DefaultExperiment
 from cdpr import check_model, inverse_kinematics, ipanema_mini, load_robot
 from fmu_common import FmuSlave, StepRejected
 from plant_fmu import CdprPlant as PlantModel
-from plant_fmu import PlantStepRejected, SensorParams
+from plant_fmu import PlantStateError, PlantStepRejected, SensorParams
 from plant_fmu.params import errors_from_robot
 from plant_fmu.presets import preset_errors
 
@@ -149,7 +149,14 @@ class CdprPlant(FmuSlave):
         )
         model.actuation = int(self.actuation)
         self._apply_inputs(model)
-        model.reset(self.l_cmd.copy())
+        try:
+            model.reset(self.l_cmd.copy())
+        except PlantStateError as exc:
+            raise PlantStateError(
+                f"no static equilibrium for the initial command (initial pose x0 = "
+                f"{np.round(x0, 4).tolist()}, l_cmd = {np.round(self.l_cmd, 4).tolist()} m; "
+                f"is x0 inside the frame and the workspace?): {exc}"
+            ) from exc
         self.model = model
         self._read_outputs()
 
