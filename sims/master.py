@@ -20,6 +20,7 @@ the time, and the messages the FMU logged.
 from __future__ import annotations
 
 import atexit
+import ctypes
 import shutil
 import tempfile
 from collections.abc import Callable, Mapping
@@ -48,6 +49,7 @@ __all__ = [
     "simulate",
     "Result",
     "write_csv",
+    "fmi2_callbacks",
 ]
 
 _SSD_NS = {
@@ -272,17 +274,12 @@ def simulate(
     instances: dict[str, _Instance] = {}
     messages: dict[str, list[str]] = {c.name: [] for c in spec.components}
 
-    def logger(env, instance_name, status, category, message):  # noqa: ANN001 (C callback)
-        name = instance_name.decode("utf-8", "replace") if instance_name else "?"
-        text = message.decode("utf-8", "replace") if message else ""
+    def logger(name: str, status: int, category: str, text: str) -> None:
         messages.setdefault(name, []).append(text)
         if log is not None:
             log(f"[{name}] {text}")
 
-    callbacks = fmi2CallbackFunctions()
-    callbacks.logger = fmi2CallbackLoggerTYPE(logger)
-    callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(_calloc())
-    callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(_free())
+    callbacks = fmi2_callbacks(logger)
 
     def fail(comp: str, what: str, exc: Exception, t: float | None = None) -> MasterError:
         at = "" if t is None else f" at t = {t:.6g} s"
@@ -491,16 +488,26 @@ def _extracted(fmu_path: Path) -> str:
     return _EXTRACTED[key]
 
 
-def _calloc() -> Callable[[int, int], int]:
-    from fmpy import calloc
+def fmi2_callbacks(log: Callable[[str, int, str, str], None]) -> fmi2CallbackFunctions:
+    """FMI 2.0 callback functions whose logger calls ``log(instance, status, category, message)``.
 
-    return calloc
+    Memory comes from fmpy's calloc/free; fmpy's logger proxy formats printf-style messages of
+    C FMUs. The caller must keep the returned structure alive as long as the instances live.
+    """
+    from fmpy import calloc, free
+    from fmpy.logging import addLoggerProxy
 
+    def logger(env, instance_name, status, category, message):  # noqa: ANN001 (C callback)
+        name = instance_name.decode("utf-8", "replace") if instance_name else "?"
+        cat = category.decode("utf-8", "replace") if category else ""
+        log(name, int(status), cat, message.decode("utf-8", "replace") if message else "")
 
-def _free() -> Callable[[int], None]:
-    from fmpy import free
-
-    return free
+    callbacks = fmi2CallbackFunctions()
+    callbacks.logger = fmi2CallbackLoggerTYPE(logger)
+    callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    addLoggerProxy(ctypes.byref(callbacks))
+    return callbacks
 
 
 class _NoBar:

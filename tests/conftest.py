@@ -7,7 +7,6 @@
 
 from __future__ import annotations
 
-import ctypes
 import sys
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -66,16 +65,9 @@ class OpenFmu:
 def open_fmu(tmp_path: Path) -> Iterator[Callable[..., OpenFmu]]:
     """Factory: ``open_fmu(path, name="inst")`` -> an instantiated, not yet initialized FMU."""
     from fmpy import extract, read_model_description
-    from fmpy.fmi2 import (
-        FMU2Slave,
-        calloc,
-        fmi2CallbackAllocateMemoryTYPE,
-        fmi2CallbackFreeMemoryTYPE,
-        fmi2CallbackFunctions,
-        fmi2CallbackLoggerTYPE,
-        free,
-    )
-    from fmpy.logging import addLoggerProxy
+    from fmpy.fmi2 import FMU2Slave
+
+    from sims.master import fmi2_callbacks
 
     opened: list[OpenFmu] = []
     keep_alive: list[object] = []
@@ -91,16 +83,9 @@ def open_fmu(tmp_path: Path) -> Iterator[Callable[..., OpenFmu]]:
         )
         handle = OpenFmu(fmu, {v.name: v.valueReference for v in md.modelVariables})
 
-        def log(env, instance, status, category, message):  # noqa: ANN001
-            handle.messages.append(
-                (int(status), (category or b"").decode(), (message or b"").decode())
-            )
-
-        callbacks = fmi2CallbackFunctions()
-        callbacks.logger = fmi2CallbackLoggerTYPE(log)
-        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        addLoggerProxy(ctypes.byref(callbacks))
+        callbacks = fmi2_callbacks(
+            lambda _name, status, category, text: handle.messages.append((status, category, text))
+        )
         keep_alive.append(callbacks)
         fmu.instantiate(callbacks=callbacks, loggingOn=True)
         opened.append(handle)

@@ -7,7 +7,6 @@ results and FMU state otherwise, and the exported symbols of the shim library.
 
 from __future__ import annotations
 
-import ctypes
 import shutil
 import subprocess
 import sys
@@ -59,16 +58,9 @@ class Instance:
 def instantiate(fmu_path: Path, unzip_dir: Path, name: str = "inst") -> Instance:
     """Extract and instantiate ``fmu_path`` with logging on; the caller frees it."""
     from fmpy import extract, read_model_description
-    from fmpy.fmi2 import (
-        FMU2Slave,
-        calloc,
-        fmi2CallbackAllocateMemoryTYPE,
-        fmi2CallbackFreeMemoryTYPE,
-        fmi2CallbackFunctions,
-        fmi2CallbackLoggerTYPE,
-        free,
-    )
-    from fmpy.logging import addLoggerProxy
+    from fmpy.fmi2 import FMU2Slave
+
+    from sims.master import fmi2_callbacks
 
     md = read_model_description(str(fmu_path))
     unzip = extract(str(fmu_path), unzipdir=str(unzip_dir))
@@ -80,14 +72,7 @@ def instantiate(fmu_path: Path, unzip_dir: Path, name: str = "inst") -> Instance
     )
     inst = Instance(fmu, {v.name: v.valueReference for v in md.modelVariables})
 
-    def log(env, instance, status, category, message):  # noqa: ANN001
-        inst.messages.append((int(status), (message or b"").decode()))
-
-    callbacks = fmi2CallbackFunctions()
-    callbacks.logger = fmi2CallbackLoggerTYPE(log)
-    callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-    callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-    addLoggerProxy(ctypes.byref(callbacks))
+    callbacks = fmi2_callbacks(lambda _n, status, _c, text: inst.messages.append((status, text)))
     inst.keep_alive.append(callbacks)
     fmu.instantiate(callbacks=callbacks, loggingOn=True)
     return inst

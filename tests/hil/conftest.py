@@ -9,7 +9,6 @@ does not produce. ``drive``: opens a socket FMU with fmpy and records its log.
 
 from __future__ import annotations
 
-import ctypes
 import json
 import select
 import socket
@@ -305,16 +304,9 @@ class Driven:
 def drive(tmp_path: Path) -> Iterator[Callable[..., Driven]]:
     """Factory ``drive(fmu_path)`` -> an instantiated FMU; freed at teardown (must not crash)."""
     from fmpy import extract, read_model_description
-    from fmpy.fmi2 import (
-        FMU2Slave,
-        calloc,
-        fmi2CallbackAllocateMemoryTYPE,
-        fmi2CallbackFreeMemoryTYPE,
-        fmi2CallbackFunctions,
-        fmi2CallbackLoggerTYPE,
-        free,
-    )
-    from fmpy.logging import addLoggerProxy
+    from fmpy.fmi2 import FMU2Slave
+
+    from sims.master import fmi2_callbacks
 
     opened: list[Driven] = []
     keep: list[Any] = []
@@ -334,14 +326,7 @@ def drive(tmp_path: Path) -> Iterator[Callable[..., Driven]]:
             {v.name: v.type for v in md.modelVariables},
         )
 
-        def log(env, instance, status, category, message):  # noqa: ANN001
-            d.messages.append((int(status), (message or b"").decode()))
-
-        callbacks = fmi2CallbackFunctions()
-        callbacks.logger = fmi2CallbackLoggerTYPE(log)
-        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        addLoggerProxy(ctypes.byref(callbacks))
+        callbacks = fmi2_callbacks(lambda _n, status, _c, text: d.messages.append((status, text)))
         keep.append(callbacks)
         fmu.instantiate(callbacks=callbacks, loggingOn=True)
         opened.append(d)

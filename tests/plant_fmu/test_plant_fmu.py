@@ -292,25 +292,16 @@ def _cycle_instances(plant_fmu: Path, unzip_dir: Path, count: int) -> None:
     ``unzip_dir`` must be new: extracting over a loaded FMU rewrites its mapped binary.
     """
     from fmpy import extract, read_model_description
-    from fmpy.fmi2 import (
-        FMU2Slave,
-        calloc,
-        fmi2CallbackAllocateMemoryTYPE,
-        fmi2CallbackFreeMemoryTYPE,
-        fmi2CallbackFunctions,
-        fmi2CallbackLoggerTYPE,
-        free,
-    )
+    from fmpy.fmi2 import FMU2Slave
+
+    from sims.master import fmi2_callbacks
 
     md = read_model_description(str(plant_fmu))
     unzip = extract(str(plant_fmu), unzipdir=str(unzip_dir))
     fmu = FMU2Slave(
         guid=md.guid, unzipDirectory=unzip, modelIdentifier="CdprPlant", instanceName="loop"
     )
-    callbacks = fmi2CallbackFunctions()
-    callbacks.logger = fmi2CallbackLoggerTYPE(lambda *args: None)
-    callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-    callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    callbacks = fmi2_callbacks(lambda *args: None)
     for _ in range(count):
         fmu.instantiate(callbacks=callbacks, loggingOn=False)
         fmu.setupExperiment(startTime=0.0)
