@@ -75,7 +75,17 @@ FMUS: list[FmuSpec] = [
 
 
 def build_all(out_dir: Path) -> list[Path]:
-    """Build every FMU in :data:`FMUS` into ``out_dir``; return the FMU paths in registry order."""
+    """Build every FMU in :data:`FMUS` into ``out_dir``; return the FMU paths in registry order.
+
+    Also writes, for other tools: an interface sheet ``<out_dir>/<Model>.md`` per FMU
+    (:mod:`sims.interface_sheet`) and the SSP archive ``<out_dir>/../CdprFcn.ssp`` (the closed
+    loop :data:`sims.systems.FCN_LOOP_SSD` with its FMUs, :mod:`sims.ssp`); with the default
+    ``build/fmus`` that is ``build/CdprFcn.ssp``.
+    """
+    from sims.interface_sheet import write_interface_sheets
+    from sims.ssp import SspError, write_ssp
+    from sims.systems import FCN_LOOP_SSD
+
     stems = [Path(spec.script).stem for spec in FMUS]
     duplicates = sorted({s for s in stems if stems.count(s) > 1})
     if duplicates:
@@ -84,6 +94,12 @@ def build_all(out_dir: Path) -> list[Path]:
     names = [p.name for p in paths]
     if len(set(names)) != len(names):
         raise BuildError(f"model identifiers (slave class names) must be unique: {names}")
+    write_interface_sheets(paths)
+    out_dir = Path(out_dir).resolve()
+    try:
+        write_ssp(FCN_LOOP_SSD, paths, out_dir.parent / "CdprFcn.ssp")
+    except SspError as exc:
+        raise BuildError(f"cannot write the SSP archive: {exc}") from None
     return paths
 
 
