@@ -288,8 +288,12 @@ def simulate_fmpy_subprocess(
         ] + ([] if bindings else ["--no-bindings"])
         if parameters:
             cmd += ["--parameters", json.dumps(dict(parameters))]
+        env = dict(os.environ)  # this project importable also when it is not installed
+        root = str(Path(__file__).resolve().parent.parent)
+        paths = [root, env["PYTHONPATH"]] if env.get("PYTHONPATH") else [root]
+        env["PYTHONPATH"] = os.pathsep.join(paths)
         proc = subprocess.run(
-            cmd, capture_output=True, text=True, check=False, timeout=timeout, cwd=tmp
+            cmd, capture_output=True, text=True, check=False, timeout=timeout, cwd=tmp, env=env
         )
         if proc.returncode != 0 or not out.is_file():
             raise SspError(
