@@ -192,6 +192,7 @@ def _parser() -> argparse.ArgumentParser:
     _add_run_commands(sub)
     _add_tune_command(sub)
     _add_hil_commands(sub)
+    _add_sweep_command(sub)
     return p
 
 
@@ -467,6 +468,52 @@ def _add_hil_commands(sub: Any) -> None:
         "--json", action="store_true", help="print one JSON object (address, hash) when ready"
     )
     hs.set_defaults(func=serve)
+
+
+# --- sweeps (sims/sweep.py) ----------------------------------------------------------------------
+
+
+def _add_sweep_command(sub: Any) -> None:
+    """``cdpr-fcn sweep SPEC.toml``: a parameter sweep on Dask (sims/sweep.py, docs/sweeps.md)."""
+
+    def _cmd_sweep(args: argparse.Namespace) -> int:
+        from sims.sweep import cli_run, cli_text
+
+        result = cli_run(args, prepare_fmus=_fmu_dir, log=lambda m: print(m, file=sys.stderr))
+        _emit(result, args.json, cli_text)
+        return 0
+
+    s = sub.add_parser(
+        "sweep",
+        help="a grid or random sweep of an experiment over parameters, on Dask",
+        description="Run every point of SPEC.toml (a grid or a seeded random sample over an "
+        "experiment's arguments, the controller and FMU parameters, docs/sweeps.md) as one "
+        "co-simulation each on a Dask cluster: local worker processes by default, or an existing "
+        "cluster. Results: DIR/results.csv (one row per point, failures with their error), "
+        "DIR/plots/*.png, and DIR/points/ID.json, from which a rerun resumes.",
+    )
+    s.add_argument("spec", metavar="SPEC.toml")
+    s.add_argument(
+        "--scheduler", metavar="ADDRESS", help="an existing Dask scheduler (tcp://HOST:8786)"
+    )
+    s.add_argument(
+        "--workers",
+        type=int,
+        metavar="N",
+        help="worker processes of the local cluster (default 2; one thread each)",
+    )
+    s.add_argument("--out", metavar="DIR", help="default: out/sweeps/<spec name>")
+    s.add_argument(
+        "--fmu-dir",
+        default="build/fmus",
+        metavar="DIR",
+        help="the FMUs (built there once if missing; workers never build)",
+    )
+    s.add_argument(
+        "--retry-failed", action="store_true", help="rerun the points that failed before"
+    )
+    s.add_argument("--json", action="store_true", help="print one JSON object")
+    s.set_defaults(func=_cmd_sweep)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,0 +1,925 @@
+"""Parameter sweeps of the co-simulation experiments on Dask's distributed scheduler.
+
+A sweep (a TOML spec, docs/sweeps.md) is a grid or a seeded random sample over the arguments of
+an experiment of :mod:`sims.scenarios` (``disturbance`` or ``trajectory``: position/target,
+speed, controller, timings, ...), the run settings (``preset``, ``step``) and any FMU parameter
+override (``Plant.k_c_rel``, ``Plant.zero_offset[3]``, ``Controller.K_p``, ...). Every point is
+one co-simulation, run as one task on a ``dask.distributed`` cluster: a
+:class:`~distributed.LocalCluster` of worker processes by default, or an existing cluster by
+address.
+
+Workers and FMUs. Each point runs in a worker process through :func:`sims.master.simulate`,
+which unzips each FMU once per process (``sims.master._extracted``) and keeps the extraction for
+the process lifetime; a worker process lives for the whole sweep, so it extracts the FMUs once
+(when the sweep starts, :func:`prepare_worker`) and every later point reuses them. Workers get
+the FMU directory's path and never build FMUs (the command line builds them once, before the
+cluster starts, if they are missing). pythonfmu FMUs run their model in the host's Python
+interpreter and are not safe to run as several instances at once in one process, so the local
+cluster has one thread per worker process, and a process-wide lock serializes the points of a
+worker that has more threads (an existing cluster started without ``--nthreads 1``).
+
+Instances are created and freed per point by the master: instantiating, initializing and
+freeing the three FMUs costs about 30 ms in a warm worker (the extraction, the shared libraries
+and the models' Python modules are already loaded), 1-5 % of even a short point. FMI's
+``fmi2Reset`` would not save that: pythonfmu 0.7 implements it by building a new model object,
+which is what instantiation does, and the master (one code path for every run) would need a
+second path to keep instances across runs. So the master's clean per-run instances are kept.
+
+Results. Each point has a stable id, a hash of the experiment and its parameters; its result
+(status, error, the experiment's summary) is written to ``OUT/points/ID.json`` as soon as it
+arrives. A rerun of the same or an extended spec skips every point whose id has a result there
+(failed ones too, unless ``retry_failed``), so an interrupted sweep resumes where it stopped.
+The table ``OUT/results.csv`` (one row per point of the spec) and the plots ``OUT/plots/*.png``
+(a metric against a swept parameter, one series per controller) are written at the end.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import hashlib
+import inspect
+import itertools
+import json
+import logging
+import math
+import os
+import re
+import socket
+import sys
+import threading
+import time
+import tomllib
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "EXPERIMENTS",
+    "DISTRIBUTIONS",
+    "PlotSpec",
+    "SweepSpec",
+    "Point",
+    "SpecError",
+    "load_spec",
+    "parse_spec",
+    "expand_points",
+    "point_id",
+    "run_point",
+    "prepare_worker",
+    "run_sweep",
+    "write_table",
+    "plot_sweep",
+    "cli_run",
+    "cli_text",
+]
+
+#: experiment name -> name of its function in sims.scenarios
+EXPERIMENTS = {"disturbance": "disturbance", "trajectory": "trajectory"}
+#: keys without a dot that go to :class:`sims.scenarios.Settings` instead of the experiment
+SETTINGS_KEYS = {"preset": str, "step": float}
+#: distributions of ``[random]``: name -> number of arguments (None: a list of any length)
+DISTRIBUTIONS: dict[str, int | None] = {
+    "uniform": 2,
+    "normal": 2,
+    "loguniform": 2,
+    "integers": 2,
+    "choice": None,
+}
+#: metrics plotted when the spec names none
+DEFAULT_METRICS = {
+    "disturbance": ["p_w", "dr_mm", "f_mean_w", "alpha_settle_s"],
+    "trajectory": ["f_dev_mean", "p_max", "pos_err_max_mm"],
+}
+#: arguments of the experiment functions a spec cannot set
+_NOT_SETTABLE = {"settings", "out_dir"}
+_RANGE = re.compile(r"^(?P<base>[^\[\]]+)\[(?P<lo>\d+):(?P<hi>\d+)\]$")
+_MAX_DEFAULT_PLOTS = 6
+
+
+class SpecError(ValueError):
+    """A sweep spec is malformed; the message names the key."""
+
+
+@dataclass
+class PlotSpec:
+    """What to plot: ``metrics`` against each of ``x``, one series per value of ``group``."""
+
+    metrics: list[str] = field(default_factory=list)
+    x: list[str] = field(default_factory=list)
+    group: str | None = None
+
+
+@dataclass
+class SweepSpec:
+    """A parsed sweep spec (see docs/sweeps.md for the TOML format)."""
+
+    experiment: str
+    mode: str = "grid"
+    n: int | None = None
+    seed: int | None = None
+    fixed: dict[str, Any] = field(default_factory=dict)
+    grid: dict[str, list[Any]] = field(default_factory=dict)
+    random: dict[str, dict[str, Any]] = field(default_factory=dict)
+    plot: PlotSpec = field(default_factory=PlotSpec)
+    name: str = "sweep"
+
+    @property
+    def swept(self) -> list[str]:
+        """The parameter keys that vary across points (grid axes with > 1 value, random keys)."""
+        keys = [k for k, v in self.grid.items() if len(v) > 1]
+        return [*keys, *self.random]
+
+
+@dataclass(frozen=True)
+class Point:
+    """One co-simulation of a sweep: ``parameters`` (expanded keys), its ``id`` and ``sample``.
+
+    ``sample`` is the index of the random draw (random mode), None in grid mode.
+    """
+
+    id: str
+    parameters: dict[str, Any]
+    sample: int | None = None
+
+
+# --- the spec ---------------------------------------------------------------------------------
+
+
+def _experiment_function(name: str) -> Callable[..., tuple[dict[str, Any], Any]]:
+    from sims import scenarios
+
+    return getattr(scenarios, EXPERIMENTS[name])
+
+
+def _experiment_arguments(name: str) -> tuple[set[str], set[str]]:
+    """(all settable argument names, the required ones) of an experiment function."""
+    sig = inspect.signature(_experiment_function(name))
+    names = {p for p in sig.parameters if p not in _NOT_SETTABLE}
+    required = {
+        p.name
+        for p in sig.parameters.values()
+        if p.name not in _NOT_SETTABLE and p.default is inspect.Parameter.empty
+    }
+    return names, required
+
+
+def _expand_key(key: str) -> list[str]:
+    """``"Plant.zero_offset[1:3]"`` -> the elements ``[1]``, ``[2]``, ``[3]``; other keys as is."""
+    m = _RANGE.match(key)
+    if not m:
+        return [key]
+    lo, hi = int(m["lo"]), int(m["hi"])
+    if "." not in m["base"]:
+        raise SpecError(f"{key!r}: an index range is only allowed for FMU parameters")
+    if lo < 1 or hi < lo:
+        raise SpecError(f"{key!r}: the range must be [lo:hi] with 1 <= lo <= hi (inclusive)")
+    return [f"{m['base']}[{i}]" for i in range(lo, hi + 1)]
+
+
+def _plain(value: Any, where: str) -> Any:
+    """A TOML value usable as a parameter: bool, int, float, str, or a list of numbers."""
+    if isinstance(value, bool | int | str):
+        return value
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            raise SpecError(f"{where}: {value} is not a finite number")
+        return value
+    if isinstance(value, list) and all(
+        isinstance(v, int | float) and not isinstance(v, bool) for v in value
+    ):
+        return [float(v) for v in value]  # e.g. a target pose (x, y, z)
+    raise SpecError(f"{where}: expected a number, a string, a boolean or a list of numbers")
+
+
+def _check_distribution(key: str, dist: Any) -> dict[str, Any]:
+    if not isinstance(dist, dict) or len(dist) != 1:
+        raise SpecError(
+            f"[random] {key!r}: expected one distribution, e.g. {{uniform = [-0.1, 0.1]}}; "
+            f"known: {', '.join(DISTRIBUTIONS)}"
+        )
+    ((kind, args),) = dist.items()
+    if kind not in DISTRIBUTIONS:
+        raise SpecError(
+            f"[random] {key!r}: unknown distribution {kind!r}; known: {', '.join(DISTRIBUTIONS)}"
+        )
+    if not isinstance(args, list) or not args:
+        raise SpecError(f"[random] {key!r}: {kind} takes a list of arguments")
+    want = DISTRIBUTIONS[kind]
+    if want is not None:
+        if len(args) != want or not all(
+            isinstance(a, int | float) and not isinstance(a, bool) for a in args
+        ):
+            raise SpecError(f"[random] {key!r}: {kind} takes [{'a, b' if want == 2 else '...'}]")
+        a, b = args
+        if kind in ("uniform", "integers") and b < a:
+            raise SpecError(f"[random] {key!r}: {kind} needs low <= high, got {args}")
+        if kind == "normal" and b < 0:
+            raise SpecError(f"[random] {key!r}: normal needs a standard deviation >= 0")
+        if kind == "loguniform" and not 0 < a <= b:
+            raise SpecError(f"[random] {key!r}: loguniform needs 0 < low <= high")
+        if kind == "integers" and not (float(a).is_integer() and float(b).is_integer()):
+            raise SpecError(f"[random] {key!r}: integers needs integer bounds")
+    else:
+        args = [_plain(a, f"[random] {key!r}") for a in args]
+    return {kind: list(args)}
+
+
+def parse_spec(data: Mapping[str, Any], name: str = "sweep") -> SweepSpec:
+    """Check a spec's tables (as read from TOML) and build the :class:`SweepSpec`."""
+    unknown = set(data) - {"sweep", "fixed", "grid", "random", "plot"}
+    if unknown:
+        raise SpecError(
+            f"unknown table(s) {sorted(unknown)}; a spec has [sweep], [fixed], [grid], "
+            "[random], [plot]"
+        )
+    head = dict(data.get("sweep", {}))
+    experiment = head.pop("experiment", None)
+    if experiment not in EXPERIMENTS:
+        raise SpecError(
+            f"[sweep] experiment must be one of {sorted(EXPERIMENTS)}, got {experiment!r}"
+        )
+    mode = head.pop("mode", "grid")
+    if mode not in ("grid", "random"):
+        raise SpecError(f"[sweep] mode must be 'grid' or 'random', got {mode!r}")
+    n = head.pop("n", None)
+    seed = head.pop("seed", None)
+    name = str(head.pop("name", name))
+    if head:
+        raise SpecError(
+            f"[sweep]: unknown key(s) {sorted(head)}; known: experiment, mode, n, seed, name"
+        )
+    if mode == "random":
+        if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+            raise SpecError(f"[sweep] mode = 'random' needs n = an integer >= 1, got {n!r}")
+        if not isinstance(seed, int) or isinstance(seed, bool):
+            raise SpecError(f"[sweep] mode = 'random' needs seed = an integer, got {seed!r}")
+        if not data.get("random"):
+            raise SpecError("mode = 'random' needs a [random] table of distributions")
+    else:
+        if n is not None or seed is not None:
+            raise SpecError("[sweep] n and seed are for mode = 'random'")
+        if data.get("random"):
+            raise SpecError("a [random] table needs mode = 'random' in [sweep]")
+
+    fixed = {str(k): _plain(v, f"[fixed] {k!r}") for k, v in dict(data.get("fixed", {})).items()}
+    grid: dict[str, list[Any]] = {}
+    for k, values in dict(data.get("grid", {})).items():
+        if not isinstance(values, list) or not values:
+            raise SpecError(f"[grid] {k!r}: expected a non-empty list of values")
+        vals = [_plain(v, f"[grid] {k!r}") for v in values]
+        if len({json.dumps(v) for v in vals}) != len(vals):
+            raise SpecError(f"[grid] {k!r}: a value is listed twice")
+        grid[str(k)] = vals
+    random = {
+        str(k): _check_distribution(str(k), d) for k, d in dict(data.get("random", {})).items()
+    }
+
+    # every key once (after expanding index ranges), and each a known argument or an override
+    settable, required = _experiment_arguments(experiment)
+    seen: dict[str, str] = {}
+    for table, keys in (("fixed", fixed), ("grid", grid), ("random", random)):
+        for key in keys:
+            for k in _expand_key(key):
+                if k in seen:
+                    raise SpecError(f"{k!r} is set in both [{seen[k]}] and [{table}]")
+                seen[k] = table
+                if "." not in k and k not in settable and k not in SETTINGS_KEYS:
+                    raise SpecError(
+                        f"[{table}] {k!r} is not an argument of {experiment} "
+                        f"({', '.join(sorted(settable))}), a setting ({', '.join(SETTINGS_KEYS)}) "
+                        "or an FMU parameter Component.variable"
+                    )
+    missing = required - set(seen)
+    if missing:
+        raise SpecError(f"{experiment} needs {sorted(missing)} in [fixed], [grid] or [random]")
+
+    plot_t = dict(data.get("plot", {}))
+    metrics, xs, group = plot_t.pop("metrics", []), plot_t.pop("x", []), plot_t.pop("group", None)
+    if plot_t:
+        raise SpecError(f"[plot]: unknown key(s) {sorted(plot_t)}; known: metrics, x, group")
+    for what, value in (("metrics", metrics), ("x", xs)):
+        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+            raise SpecError(f"[plot] {what} must be a list of names")
+    if group is not None and not isinstance(group, str):
+        raise SpecError("[plot] group must be a parameter name")
+    plot = PlotSpec(list(metrics), [k for x in xs for k in _expand_key(x)], group)
+    return SweepSpec(experiment, mode, n, seed, fixed, grid, random, plot, name)
+
+
+def load_spec(path: str | Path) -> SweepSpec:
+    """Read and check a TOML sweep spec; its name defaults to the file's stem."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except OSError as exc:
+        raise SpecError(f"cannot read sweep spec {path}: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SpecError(f"{path} is not valid TOML: {exc}") from None
+    return parse_spec(data, name=path.stem)
+
+
+# --- points -----------------------------------------------------------------------------------
+
+
+def _canonical(value: Any) -> Any:
+    return value.item() if isinstance(value, np.generic) else value
+
+
+def point_id(experiment: str, parameters: Mapping[str, Any]) -> str:
+    """A stable id of a point: 16 hex digits of SHA-256 over the experiment and its parameters.
+
+    Independent of key order, and of the spec the point came from: the same run has the same
+    id in any sweep, so a cached result serves every spec that contains it. Ints and floats are
+    kept apart (``1`` and ``1.0`` are different ids; write a float as ``1.0`` throughout).
+    """
+    text = json.dumps(
+        {"experiment": experiment, "parameters": {k: _canonical(v) for k, v in parameters.items()}},
+        sort_keys=True,
+        separators=(",", ":"),
+    )
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _key_seed(key: str) -> int:
+    return int.from_bytes(hashlib.sha256(key.encode()).digest()[:8], "little")
+
+
+def _draw(dist: Mapping[str, Any], rng: np.random.Generator) -> Any:
+    ((kind, args),) = dist.items()
+    if kind == "uniform":
+        return float(rng.uniform(args[0], args[1]))
+    if kind == "normal":
+        return float(rng.normal(args[0], args[1]))
+    if kind == "loguniform":
+        return float(math.exp(rng.uniform(math.log(args[0]), math.log(args[1]))))
+    if kind == "integers":
+        return int(rng.integers(int(args[0]), int(args[1]), endpoint=True))
+    return args[int(rng.integers(len(args)))]  # choice
+
+
+def _draws(spec: SweepSpec, sample: int) -> dict[str, Any]:
+    """Sample ``sample`` of the random keys: each key from its own stream (seed, sample, key).
+
+    So a draw does not depend on n, on the other keys or on their order: raising n or adding a
+    key keeps every existing draw (and the cached results of its points).
+    """
+    out: dict[str, Any] = {}
+    for key, dist in spec.random.items():
+        for k in _expand_key(key):
+            rng = np.random.default_rng([int(spec.seed or 0), sample, _key_seed(k)])
+            out[k] = _draw(dist, rng)
+    return out
+
+
+def expand_points(spec: SweepSpec) -> list[Point]:
+    """Every point of the spec, in a stable order; identical points only once.
+
+    grid mode: the Cartesian product of [grid] (first key slowest). random mode: n samples of
+    [random], each crossed with the whole [grid] (so that, e.g., IK and FCN see the same model
+    errors). [fixed] goes into every point. Keys with an index range ``v[a:b]`` set every
+    element (the same value in [fixed]/[grid]; an independent draw each in [random]).
+    """
+    fixed = {k: v for key, v in spec.fixed.items() for k in _expand_key(key)}
+    axes = list(spec.grid.items())
+    combos = [
+        {k: v for (key, _), v in zip(axes, values, strict=True) for k in _expand_key(key)}
+        for values in itertools.product(*(vals for _, vals in axes))
+    ]
+    samples: list[int | None] = list(range(spec.n or 0)) if spec.mode == "random" else [None]
+    points: list[Point] = []
+    seen: set[str] = set()
+    for sample in samples:
+        drawn = _draws(spec, sample) if sample is not None else {}
+        for combo in combos:
+            params = {**fixed, **combo, **drawn}
+            pid = point_id(spec.experiment, params)
+            if pid not in seen:
+                seen.add(pid)
+                points.append(Point(pid, params, sample))
+    return points
+
+
+# --- one point, on a worker -------------------------------------------------------------------
+
+# pythonfmu instances must not run concurrently in one process: one point at a time per process
+_RUN_LOCK = threading.Lock()
+
+
+def _scalar(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def run_point(experiment: str, parameters: Mapping[str, Any], fmu_dir: str) -> dict[str, Any]:
+    """Run one point (a Dask task): never raises, a failure is returned with its error.
+
+    ``parameters``: the point's expanded keys; those with a dot are FMU parameter overrides,
+    ``preset``/``step`` go to the settings, the rest are arguments of the experiment function.
+    Returns ``{"status": "ok"|"failed", "error", "summary", "wall_s", "worker"}``.
+    """
+    from sims.scenarios import Settings
+
+    t0 = time.perf_counter()
+    worker = f"{socket.gethostname()}:{os.getpid()}"
+    try:
+        kwargs = {k: v for k, v in parameters.items() if "." not in k and k not in SETTINGS_KEYS}
+        overrides = {k: v for k, v in parameters.items() if "." in k}
+        extra = {k: SETTINGS_KEYS[k](v) for k, v in parameters.items() if k in SETTINGS_KEYS}
+        settings = Settings(fmu_dir=Path(fmu_dir), parameters=overrides, progress=False, **extra)
+        with _RUN_LOCK:
+            summary, _ = _experiment_function(experiment)(settings=settings, **kwargs)
+        summary = {k: _scalar(v) for k, v in summary.items()}
+        status, error = "ok", None
+    except Exception as exc:  # a point's failure is data, the sweep goes on
+        summary, status = {}, "failed"
+        error = f"{type(exc).__name__}: {exc}"
+    return {
+        "status": status,
+        "error": error,
+        "summary": summary,
+        "wall_s": time.perf_counter() - t0,
+        "worker": worker,
+    }
+
+
+def _fmu_files(fmu_dir: Path) -> list[Path]:
+    return sorted(Path(fmu_dir).glob("*.fmu"))
+
+
+def prepare_worker(fmu_dir: str) -> dict[str, Any]:
+    """Run on every worker before the points: check the FMUs and extract them (once per process).
+
+    Returns ``{"pid", "fmus"}`` or ``{"pid", "error"}`` (e.g. the directory is not visible on
+    that worker's machine). Nothing is built here.
+    """
+    from sims.master import _extracted
+
+    fmus = _fmu_files(Path(fmu_dir))
+    if not fmus:
+        return {"pid": os.getpid(), "error": f"no FMUs in {fmu_dir} on {socket.gethostname()}"}
+    try:
+        for fmu in fmus:
+            _extracted(fmu)
+    except Exception as exc:
+        return {"pid": os.getpid(), "error": f"{type(exc).__name__}: {exc}"}
+    return {"pid": os.getpid(), "fmus": [f.name for f in fmus]}
+
+
+def _check_overrides(spec: SweepSpec, fmu_dir: Path) -> None:
+    """Every ``Component.variable`` of the spec exists in that component's FMU (any system)."""
+    from fmpy import read_model_description
+
+    from sims.master import read_ssd
+    from sims.systems import SYSTEMS_DIR
+
+    variables: dict[str, set[str]] = {}
+    for ssd in sorted(SYSTEMS_DIR.glob("*.ssd")):
+        try:
+            system = read_ssd(ssd)
+        except Exception:  # a system being written by someone else: not ours to judge
+            continue
+        for comp in system.components:
+            fmu = fmu_dir / comp.source
+            if fmu.is_file():
+                md = read_model_description(str(fmu), validate=False)
+                variables.setdefault(comp.name, set()).update(v.name for v in md.modelVariables)
+    keys = [
+        k
+        for table in (spec.fixed, spec.grid, spec.random)
+        for key in table
+        for k in _expand_key(key)
+        if "." in k
+    ]
+    for k in keys:
+        comp, _, var = k.partition(".")
+        if comp not in variables:
+            raise SpecError(f"{k!r}: no component {comp!r} (components: {sorted(variables)})")
+        if var not in variables[comp]:
+            raise SpecError(f"{k!r}: component {comp} has no parameter {var!r}")
+
+
+# --- the sweep ----------------------------------------------------------------------------------
+
+
+def _write_json(path: Path, obj: Any) -> None:
+    """Atomically (write a temporary file, rename): a killed sweep leaves no half file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(obj, indent=1, default=_scalar) + "\n")
+    os.replace(tmp, path)
+
+
+def _read_cached(cache: Path, pid: str) -> dict[str, Any] | None:
+    try:
+        record = json.loads((cache / f"{pid}.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    return record if record.get("id") == pid and record.get("status") in ("ok", "failed") else None
+
+
+@contextlib.contextmanager
+def _client(scheduler: str | None, workers: int) -> Iterator[Any]:
+    """A Dask client: of the cluster at ``scheduler``, or of a new local cluster of processes."""
+    from dask.distributed import Client, LocalCluster
+
+    if scheduler:
+        client = Client(scheduler, timeout="30s")
+        try:
+            yield client
+        finally:
+            client.close()
+        return
+    cluster = LocalCluster(
+        n_workers=workers,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=None,
+        silence_logs=logging.WARNING,
+    )
+    try:
+        client = Client(cluster)
+        try:
+            yield client
+        finally:
+            client.close()
+    finally:
+        cluster.close()
+
+
+def _progress(total: int, show: bool) -> Any:
+    from tqdm import tqdm
+
+    # disable=None: no bar off a terminal; stderr only (stdout is for --json)
+    return tqdm(
+        total=total, desc="sweep", unit="pt", disable=None if show else True, file=sys.stderr
+    )
+
+
+def run_sweep(
+    spec: SweepSpec,
+    fmu_dir: str | Path,
+    out_dir: str | Path,
+    *,
+    scheduler: str | None = None,
+    workers: int = 2,
+    retry_failed: bool = False,
+    progress: bool = True,
+    log: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
+    """Run every point not yet in ``out_dir``'s cache on Dask; write the table and the plots.
+
+    scheduler: address of an existing cluster (``tcp://host:8786``); None: a local cluster of
+        ``workers`` processes with one thread each. The workers must see ``fmu_dir`` and have
+        this package installed.
+    retry_failed: also rerun the points whose cached result is a failure.
+    Returns the paths of the table and plots, the counts (``points``, ``done``: computed now
+    and ok, ``failed``: computed now and failed, ``skipped``: taken from the cache,
+    ``rows_ok``/``rows_failed``: in the table) and ``wall_s``.
+    """
+    say = log or (lambda msg: print(msg, file=sys.stderr))
+    t0 = time.perf_counter()
+    fmu_dir = Path(fmu_dir).resolve()
+    out_dir = Path(out_dir)
+    cache = out_dir / "points"
+    cache.mkdir(parents=True, exist_ok=True)
+    if not _fmu_files(fmu_dir):
+        raise FileNotFoundError(f"no FMUs in {fmu_dir} (run `cdpr-fcn build` first)")
+    _check_overrides(spec, fmu_dir)
+    points = expand_points(spec)
+    records: dict[str, dict[str, Any]] = {}
+    todo: list[Point] = []
+    for p in points:
+        cached = _read_cached(cache, p.id)
+        if cached is not None and (cached["status"] == "ok" or not retry_failed):
+            records[p.id] = cached
+        else:
+            todo.append(p)
+    skipped = len(records)
+    done = failed = 0
+    n_workers = 0
+    address = None
+    say(f"sweep {spec.name}: {len(points)} points, {skipped} cached, {len(todo)} to run")
+    try:
+        if todo:
+            from dask.distributed import as_completed
+
+            with _client(scheduler, workers) as client:
+                address = client.scheduler.address
+                info = client.scheduler_info()["workers"]
+                n_workers = len(info)
+                threads = {w["nthreads"] for w in info.values()}
+                if any(t > 1 for t in threads):
+                    say(
+                        "sweep: workers with several threads: pythonfmu FMUs are not "
+                        "thread-safe, so each worker process runs one point at a time; start "
+                        "workers with `dask worker ADDRESS --nthreads 1 --nworkers N`"
+                    )
+                ready = client.run(prepare_worker, str(fmu_dir))
+                bad = {w: r["error"] for w, r in ready.items() if "error" in r}
+                if bad:
+                    raise FileNotFoundError(
+                        f"FMUs not usable on worker(s) {bad}: the workers need the FMU "
+                        f"directory {fmu_dir} (a shared file system) and this package installed"
+                    )
+                futures = {
+                    client.submit(
+                        run_point,
+                        spec.experiment,
+                        p.parameters,
+                        str(fmu_dir),
+                        key=f"sweep-{p.id}-{os.urandom(3).hex()}",
+                        pure=False,
+                    ): p
+                    for p in todo
+                }
+                bar = _progress(len(todo), progress)
+                for i, fut in enumerate(as_completed(futures), start=1):
+                    p = futures.pop(fut)
+                    try:
+                        res = fut.result()
+                    except Exception as exc:  # the worker died, the task was cancelled...
+                        res = {
+                            "status": "failed",
+                            "error": f"{type(exc).__name__}: {exc}",
+                            "summary": {},
+                            "wall_s": None,
+                            "worker": None,
+                        }
+                    fut.release()
+                    record = {
+                        "id": p.id,
+                        "experiment": spec.experiment,
+                        "sample": p.sample,
+                        "parameters": p.parameters,
+                        **res,
+                    }
+                    _write_json(cache / f"{p.id}.json", record)
+                    records[p.id] = record
+                    if record["status"] == "ok":
+                        done += 1
+                    else:
+                        failed += 1
+                    bar.update(1)
+                    if bar.disable and progress:
+                        state = "ok" if record["status"] == "ok" else f"FAILED ({record['error']})"
+                        say(f"sweep: {i}/{len(todo)} {p.id} {state}")
+                bar.close()
+    finally:
+        # also when interrupted: the table and plots of what is done so far
+        rows = [records[p.id] | {"sample": p.sample} for p in points if p.id in records]
+        table = write_table(rows, out_dir / "results.csv", spec)
+        plots = plot_sweep(spec, rows, out_dir / "plots")
+    wall = time.perf_counter() - t0
+    return {
+        "spec": spec.name,
+        "experiment": spec.experiment,
+        "table": str(table),
+        "plots": [str(p) for p in plots],
+        "cache": str(cache),
+        "points": len(points),
+        "done": done,
+        "failed": failed,
+        "skipped": skipped,
+        "rows_ok": sum(r["status"] == "ok" for r in rows),
+        "rows_failed": sum(r["status"] != "ok" for r in rows),
+        "workers": n_workers,
+        "scheduler": address,
+        "wall_s": wall,
+        "points_per_min": (done + failed) / wall * 60.0 if done + failed else None,
+    }
+
+
+# --- table and plots --------------------------------------------------------------------------
+
+
+def _cell(value: Any) -> Any:
+    if value is None:
+        return ""
+    if isinstance(value, list | tuple | dict):
+        return json.dumps(value)
+    return value
+
+
+def _metric_names(rows: Sequence[Mapping[str, Any]], params: Sequence[str]) -> list[str]:
+    names: list[str] = []
+    for r in rows:
+        for k, v in r.get("summary", {}).items():
+            if k in params or k in names or k in ("experiment", "poses") or k in _TABLE_META:
+                continue
+            if isinstance(v, list | dict):
+                continue
+            names.append(k)
+    return names
+
+
+_TABLE_META = ("id", "sample", "status", "error", "worker", "point_s")
+
+
+def write_table(rows: Sequence[Mapping[str, Any]], path: Path, spec: SweepSpec) -> Path:
+    """One CSV row per point: id, sample, status, error, parameters, metrics, point_s, worker.
+
+    ``error`` is the failure's message without the FMU's traceback (the point's JSON in the cache
+    has it whole). Metrics are the experiment's scalar summary values (a failed point leaves
+    them empty; a summary's ``wall_s`` is the simulation's, ``point_s`` the whole task's).
+    """
+    params: list[str] = []
+    for r in rows:
+        for k in r["parameters"]:
+            if k not in params:
+                params.append(k)
+    metrics = _metric_names(rows, params)
+    header = ["id", "sample", "status", "error", *params, *metrics, "point_s", "worker"]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    with tmp.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(header)
+        for r in rows:
+            summary = r.get("summary", {})
+            w.writerow(
+                [
+                    r["id"],
+                    _cell(r.get("sample")),
+                    r["status"],
+                    _cell(_short_error(r.get("error"))),
+                    *(_cell(r["parameters"].get(k)) for k in params),
+                    *(_cell(summary.get(k)) for k in metrics),
+                    _cell(r.get("wall_s")),
+                    _cell(r.get("worker")),
+                ]
+            )
+    os.replace(tmp, path)
+    return path
+
+
+def _short_error(error: str | None) -> str | None:
+    """The error without the FMU's Python traceback (kept whole in the point's JSON)."""
+    if error is None:
+        return None
+    return error.split("\nTraceback (most recent call last)")[0].strip()[:1000]
+
+
+def _number(value: Any) -> float | None:
+    if isinstance(value, bool) or value is None:
+        return None
+    if isinstance(value, int | float) and math.isfinite(value):
+        return float(value)
+    return None
+
+
+def _safe(name: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("_")
+
+
+def plot_sweep(spec: SweepSpec, rows: Sequence[Mapping[str, Any]], plot_dir: Path) -> list[Path]:
+    """One PNG per swept parameter x: each metric against x, one series per group value.
+
+    Defaults: metrics of the experiment (``DEFAULT_METRICS``), x = the swept parameters except
+    the group (at most 6), group = ``controller`` when it is swept. Points of a grid are joined
+    by the mean over the other axes; failed points are left out. Non-numeric x are categories.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ok = [r for r in rows if r["status"] == "ok"]
+    if not ok:
+        return []
+    group = spec.plot.group
+    if group is None and "controller" in spec.swept:
+        group = "controller"
+    # default x: the swept keys but the group and the index ranges (one plot per element of a
+    # vector is noise; name an element in [plot] x to get it)
+    xs = spec.plot.x or [k for k in spec.swept if k != group and not _RANGE.match(k)]
+    xs = xs[:_MAX_DEFAULT_PLOTS] if not spec.plot.x else xs
+    wanted = spec.plot.metrics or DEFAULT_METRICS[spec.experiment]
+    metrics = [m for m in wanted if any(_number(r["summary"].get(m)) is not None for r in ok)]
+    if not xs or not metrics:
+        return []
+
+    def value(r: Mapping[str, Any], key: str) -> Any:
+        return r["parameters"].get(key, r["summary"].get(key))
+
+    def order(text: str) -> tuple[int, float, str]:
+        v = _number(json.loads(text))
+        return (0, v, "") if v is not None else (1, 0.0, text)
+
+    groups = sorted({json.dumps(value(r, group)) for r in ok}, key=order) if group else ["null"]
+    paths = []
+    plot_dir.mkdir(parents=True, exist_ok=True)
+    for x in xs:
+        raw = [value(r, x) for r in ok]
+        numeric = all(_number(v) is not None for v in raw)
+        cats = [] if numeric else sorted({json.dumps(v) for v in raw}, key=order)
+        fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics), 3.4), squeeze=False)
+        for ax, metric in zip(axes[0], metrics, strict=True):
+            for g in groups:
+                pts = [
+                    (
+                        float(value(r, x)) if numeric else cats.index(json.dumps(value(r, x))),
+                        _number(r["summary"].get(metric)),
+                    )
+                    for r in ok
+                    if (not group or json.dumps(value(r, group)) == g)
+                ]
+                pts = [(a, b) for a, b in pts if b is not None]
+                if not pts:
+                    continue
+                label = json.loads(g) if group else None
+                px, py = np.array(pts).T
+                sc = ax.scatter(px, py, s=14, alpha=0.7, label=label)
+                if spec.mode == "grid" or x in spec.grid:
+                    ux = np.unique(px)
+                    if ux.size > 1:
+                        means = [py[px == u].mean() for u in ux]
+                        ax.plot(ux, means, color=sc.get_facecolor()[0], alpha=0.9)
+            ax.set_xlabel(x)
+            ax.set_ylabel(metric)
+            if cats:
+                ax.set_xticks(range(len(cats)), [str(json.loads(c)) for c in cats])
+            ax.grid(alpha=0.3)
+            if group:
+                ax.legend(title=group, fontsize="small")
+        fig.suptitle(f"{spec.name}: {spec.experiment}, {len(ok)} points")
+        fig.tight_layout()
+        path = plot_dir / f"{_safe(x)}.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        paths.append(path)
+    return paths
+
+
+# --- command line -------------------------------------------------------------------------------
+
+
+@contextlib.contextmanager
+def stdout_to_stderr() -> Iterator[None]:
+    """Send file descriptor 1 (and ``sys.stdout``) to stderr for the block.
+
+    For ``--json``: the FMUs' Python code and the local cluster's worker processes (which
+    inherit the descriptor) then cannot write to stdout, which carries only the JSON object.
+    """
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        os.dup2(2, 1)
+        with contextlib.redirect_stdout(sys.stderr):
+            yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+def cli_run(
+    args: Any,
+    prepare_fmus: Callable[[str], Path] | None = None,
+    log: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
+    """``cdpr-fcn sweep``: the spec ``args.spec``, ``--scheduler``, ``--workers``, ``--out``,
+    ``--fmu-dir`` (built once by ``prepare_fmus`` if missing), ``--retry-failed``, ``--json``.
+    """
+    for name in ("distributed", "distributed.scheduler", "distributed.worker"):
+        logging.getLogger(name).setLevel(logging.WARNING)
+    spec = load_spec(args.spec)
+    if args.workers is not None and args.workers < 1:
+        raise ValueError("--workers must be >= 1")
+    workers = args.workers or 2
+    out = Path(args.out) if args.out else Path("out/sweeps") / spec.name
+    redirect = stdout_to_stderr() if args.json else contextlib.nullcontext()
+    with redirect:
+        fmu_dir = prepare_fmus(args.fmu_dir) if prepare_fmus else Path(args.fmu_dir)
+        if args.scheduler and args.workers:
+            (log or (lambda m: print(m, file=sys.stderr)))(
+                "sweep: --workers is ignored with --scheduler"
+            )
+        return run_sweep(
+            spec,
+            fmu_dir,
+            out,
+            scheduler=args.scheduler,
+            workers=workers,
+            retry_failed=args.retry_failed,
+            log=log,
+        )
+
+
+def cli_text(r: Mapping[str, Any]) -> str:
+    """The human-readable summary of a sweep."""
+    rate = "" if r["points_per_min"] is None else f", {r['points_per_min']:.1f} points/min"
+    lines = [
+        f"sweep {r['spec']} ({r['experiment']}): {r['points']} points: {r['done']} done, "
+        f"{r['failed']} failed, {r['skipped']} from the cache; {r['wall_s']:.1f} s on "
+        f"{r['workers']} worker(s){rate}",
+        f"table: {r['table']} ({r['rows_ok']} ok, {r['rows_failed']} failed)",
+    ]
+    lines += [f"plot: {p}" for p in r["plots"]]
+    return "\n".join(lines)
