@@ -358,6 +358,11 @@ def simulate(
                     out_names[comp].append(var)
         outs = {c: _RealBlock(instances[c], ns) for c, ns in out_names.items() if ns}
         ins = {c: _RealBlock(instances[c], ns) for c, ns in in_names.items() if ns}
+        for c, blk in ins.items():
+            # until their source is initialized, inputs hold their start values, not 0
+            for j, n in enumerate(in_names[c]):
+                start = instances[c].variable(n).start
+                blk.values[j] = float(start) if start is not None else 0.0
         route_arrays = [(outs[sc].values, si, ins[ec].values, ei) for sc, si, ec, ei in routes]
         rec_src = []
         for key in record_keys:
@@ -471,10 +476,10 @@ _EXTRACT_ROOT: list[str] = []
 def _extracted(fmu_path: Path) -> str:
     """The FMU unzipped once per process (keyed by path, size and mtime), removed at exit.
 
-    Why not a fresh directory per run: pythonfmu 0.7's binary crashes (segfault in
-    fmi2Instantiate) when a pythonfmu FMU is instantiated again in a process after the directory
-    its first instance was loaded from has been deleted. Keeping the extraction for the process
-    lifetime avoids that, and saves the unzip on every run of a study.
+    Saves the unzip on every run of a study. (It also sidestepped a segfault in fmi2Instantiate
+    seen when an FMU was instantiated again after its first extraction had been deleted; its
+    cause was pythonfmu 0.7 freeing the script's module dict, see ``fmu_common.KEEP_ALIVE``, and
+    with that fixed it no longer reproduces.)
     """
     st = fmu_path.stat()
     key = (str(fmu_path.resolve()), st.st_size, st.st_mtime_ns)
