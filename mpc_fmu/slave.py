@@ -32,6 +32,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from pythonfmu import DefaultExperiment
 from pythonfmu.enums import Fmi2Status
 
 from cdpr import check_model, ipanema_mini, load_robot
@@ -52,6 +53,8 @@ class MpcController(FmuSlave):
     """Model predictive force controller (Santos et al.; Section 4.2 of the paper)."""
 
     description = "MPC baseline for a CDPR: QP over cable forces with hard force limits"
+    # hosts such as fmpy.simulate_fmu take their communication step from here
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=0.001)
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
