@@ -76,13 +76,15 @@ class MpcWeights:
     q_angvel: float = 1.0e4
     w_f: float = 1.0
     w_df: float = 0.1
+    q_term_vel: float = 3.0e5
+    q_term_angvel: float = 3.0e5
 
 
 # ASSUMPTION: 20 steps of 1 ms = 20 ms prediction, in 4 blocks of 5 ms (32 decision variables):
 # longer than the predicted closed loop's settling time on the paper's motions (the error peaks
 # 0.4 mm at 27 m/s^2 on r0 -> r2 and settles within about 10 ms), short enough that the cycle
 # stays cheap. docs/mpc.md reports tracking and cost for other horizons.
-DEFAULTS = {"horizon": 20, "blocks": 4, "sample_time": 1.0e-3, "solver": "daqp"}
+DEFAULTS = {"horizon": 20, "blocks": 4, "sample_time": 1.0e-3, "solver": "daqp", "input_delay": 0}
 
 
 class MpcOutput(NamedTuple):
@@ -143,6 +145,7 @@ class MpcController:
         kinematics: str = "pulley",
         solver: str = DEFAULTS["solver"],
         iter_limit: int | None = None,
+        input_delay: int = DEFAULTS["input_delay"],
     ) -> None:
         if int(horizon) < 1:
             raise ValueError(f"horizon must be >= 1 step, got {horizon}")
@@ -150,11 +153,23 @@ class MpcController:
             raise ValueError(f"blocks must be in [1, horizon = {horizon}], got {blocks}")
         if not (math.isfinite(sample_time) and sample_time > 0.0):
             raise ValueError(f"sample_time must be > 0, got {sample_time}")
+        if int(input_delay) < 0:
+            raise ValueError(f"input_delay must be >= 0 cycles, got {input_delay}")
         self.robot = robot
         self.N, self.Nc, self.T = int(horizon), int(blocks), float(sample_time)
+        self.delay = d = int(input_delay)
         self.weights = MpcWeights() if weights is None else weights
         w = self.weights
-        for name in ("q_pos", "q_rot", "q_vel", "q_angvel", "w_f", "w_df"):
+        for name in (
+            "q_pos",
+            "q_rot",
+            "q_vel",
+            "q_angvel",
+            "w_f",
+            "w_df",
+            "q_term_vel",
+            "q_term_angvel",
+        ):
             if not getattr(w, name) >= 0.0:
                 raise ValueError(f"weight {name} must be >= 0, got {getattr(w, name)}")
         if w.w_f + w.w_df <= 0.0:
@@ -172,11 +187,13 @@ class MpcController:
         self.solver = make_solver(solver, self.n_var, iter_limit)
 
         # --- structure fixed at construction: blocking, index maps, constant cost parts ---
-        steps = np.array_split(np.arange(N), Nc)
+        # inputs u_0 .. u_{d-1} are already commanded (the delay); the blocks cover u_d ..
+        # u_{N+d-1} and the cost weights the states z_{d+1} .. z_{N+d} that they move
+        steps = np.array_split(np.arange(d, N + d), Nc)
         start = np.array([s[0] for s in steps])
         stop = np.array([s[-1] + 1 for s in steps])
         self.block_len = stop - start
-        k = np.arange(1, N + 1)[:, None]
+        k = np.arange(d + 1, N + d + 1)[:, None]
         # Gamma[k, j] = C[k - s_j] - C[k - min(e_j, k)], C[n] = sum_{l<n} Ad^l Bd (module doc)
         self._ia = np.clip(k - start[None, :], 0, None)
         self._ib = np.clip(k - np.minimum(stop[None, :], k), 0, None)
@@ -188,12 +205,15 @@ class MpcController:
         H0 = w.w_df * (D.T @ D) + (w.w_f / N) * np.diag(self.block_len.astype(float))
         self._H0 = np.kron(H0, np.eye(m))
         self._level_weight = np.repeat((w.w_f / N) * self.block_len, m)
-        self._k_T = self.T * np.arange(1, N + 1)
+        self._k_T = self.T * np.arange(d + 1, N + d + 1)
+        self._sq_term = np.sqrt(np.array([w.q_term_vel] * 3 + [w.q_term_angvel] * 3))
+        self._terminal = bool(np.any(self._sq_term > 0.0))
         self.reset()
 
     def reset(self) -> None:
         """Start of a run: no previous command, cold solver."""
         self.f_prev: np.ndarray | None = None  # last applied (feasible) command
+        self._pending: list[np.ndarray] = []  # the last d commands, oldest first
         self.solver.reset()
 
     def _reference(self, x_des: np.ndarray, xd_des: np.ndarray, xdd_des: np.ndarray) -> np.ndarray:
@@ -206,31 +226,51 @@ class MpcController:
         ref[:, 9:] = rate[:, 3:] @ angular_velocity_matrix(x_des[3:]).T
         return ref
 
+    def _terminal_rows(
+        self, z0: np.ndarray, psi_n: np.ndarray, G_n: np.ndarray, x_des, xd_des, xdd_des
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Weighted residuals (e, G) of the terminal cost: the twist at the end of the horizon
+        against the reference's (zero at rest), q_term |t_N - t_ref,N|^2."""
+        rate = xd_des + self._k_T[-1] * xdd_des
+        t_ref = np.concatenate([rate[:3], angular_velocity_matrix(x_des[3:]) @ rate[3:]])
+        return self._sq_term * (z0[6:] + psi_n[6:] - t_ref), self._sq_term[:, None] * G_n[6:]
+
     def prediction(
-        self, x: np.ndarray, xd: np.ndarray, u0: np.ndarray
+        self, x: np.ndarray, xd: np.ndarray, u0: np.ndarray, pending: list[np.ndarray] | None = None
     ) -> tuple[np.ndarray, np.ndarray]:
         """Condensed prediction about (x, xd, u0): (Gamma, psi) with
-        z_k - z0 = psi_k + Gamma_k dU for k = 1..N, dU the block forces minus u0.
+        z_k - z0 = psi_k + Gamma_k dU for k = d+1..N+d, dU the block forces minus u0.
 
-        Gamma: (N, 12, 8 Nc); psi: (N, 12). Powers Ad^l [Bd, cd] by repeated doubling.
+        pending: the d inputs already commanded, applied during the first d steps (oldest
+        first; default u0 for all). Gamma: (N, 12, 8 Nc); psi: (N, 12). Powers Ad^l [Bd, cd]
+        by repeated doubling.
         """
         lm = linearize(self.robot, x, xd, u0, self.kinematics)
         Ad, Bd, cd = discretize(lm, self.T)
-        N, m = self.N, self.m
-        P = np.empty((N, 12, m + 1))  # P[l] = Ad^l [Bd, cd]
+        N, m, d = self.N, self.m, self.delay
+        n_pred = N + d
+        P = np.empty((n_pred, 12, m + 1))  # P[l] = Ad^l [Bd, cd]
         P[0, :, :m] = Bd
         P[0, :, m] = cd
         n, A_pow = 1, Ad
-        while n < N:
-            c = min(n, N - n)
+        while n < n_pred:
+            c = min(n, n_pred - n)
             P[n : n + c] = A_pow @ P[:c]
             n += c
-            if n < N:
+            if n < n_pred:
                 A_pow = A_pow @ A_pow
-        C = np.zeros((N + 1, 12, m + 1))
+        C = np.zeros((n_pred + 1, 12, m + 1))
         np.cumsum(P, axis=0, out=C[1:])
         G = C[self._ia, :, :m] - C[self._ib, :, :m]  # (N, Nc, 12, m)
-        return G.transpose(0, 2, 1, 3).reshape(N, 12, self.Nc * m), C[1:, :, m]
+        psi = C[d + 1 :, :, m]
+        if pending is not None and d > 0:
+            # z_k += sum_{l < min(k, d)} Ad^(k-1-l) Bd (u_l - u0) for the commanded inputs
+            du = np.asarray(pending, dtype=float) - u0  # (d, m)
+            if np.any(du):
+                psi = psi.copy()
+                for ll in range(d):
+                    psi += P[d - ll : n_pred - ll, :, :m] @ du[ll]
+        return G.transpose(0, 2, 1, 3).reshape(N, 12, self.Nc * m), psi
 
     def step(
         self,
@@ -249,20 +289,28 @@ class MpcController:
             # ASSUMPTION: the first cycle starts from the measured forces, clipped to the limits
             self.f_prev = np.clip(np.asarray(f, dtype=float), self.f_min, self.f_max)
         u0 = self.f_prev
+        d = self.delay
+        if len(self._pending) != d:
+            self._pending = [u0.copy() for _ in range(d)]
         zero = np.zeros(6)
         xd_des = zero if xd_des is None else xd_des
         xdd_des = zero if xdd_des is None else xdd_des
         try:
-            G, psi = self.prediction(x, xd, u0)
+            G, psi = self.prediction(x, xd, u0, self._pending)
             if not (np.isfinite(G).all() and np.isfinite(psi).all()):
                 raise ValueError("non-finite prediction model")
         except (ValueError, np.linalg.LinAlgError) as exc:
             msg = f"{QP_STATUS[MODEL_ERROR]}: {exc}; holding the last feasible command"
+            self._hold(u0)
             return MpcOutput(u0.copy(), p, f_mean, 0, MODEL_ERROR, msg)
         rows = self._rows
         z0 = np.concatenate([x, xd])
         e0 = (z0 + psi - self._reference(x_des, xd_des, xdd_des))[:, rows].ravel() * self._sq
         Gw = G[:, rows, :].reshape(-1, self.n_var) * self._sq[:, None]
+        if self._terminal:
+            e_t, G_t = self._terminal_rows(z0, psi[-1], G[-1], x_des, xd_des, xdd_des)
+            e0 = np.concatenate([e0, e_t])
+            Gw = np.concatenate([Gw, G_t])
         H = Gw.T @ Gw + self._H0
         g = Gw.T @ e0 + self._level_weight * np.tile(u0 - self.f_ref, self.Nc)
         lb = np.tile(self.f_min - u0, self.Nc)
@@ -287,18 +335,28 @@ class MpcController:
                 f"{QP_STATUS[status]} ({self.solver.name} status {res.raw}, "
                 f"{res.iterations} iterations); holding the last feasible command"
             )
+            self._hold(u0)
             return MpcOutput(u0.copy(), p, f_mean, res.iterations, status, msg)
         self.f_prev = f_cmd
+        self._hold(f_cmd)
         return MpcOutput(f_cmd.copy(), p, f_mean, res.iterations, SOLVED, "")
 
-    def get_state(self) -> tuple[np.ndarray | None]:
-        """What the controller carries between cycles (the solver warm start aside)."""
-        return (None if self.f_prev is None else self.f_prev.copy(),)
+    def _hold(self, f_cmd: np.ndarray) -> None:
+        """Record the command of this cycle among the d pending ones."""
+        if self.delay:
+            self._pending = [*self._pending[1:], np.array(f_cmd, dtype=float)]
 
-    def set_state(self, state: tuple[np.ndarray | None]) -> None:
+    def get_state(self) -> tuple:
+        """What the controller carries between cycles (the solver warm start aside): the last
+        feasible command and the commands still pending in the input delay."""
+        f_prev = None if self.f_prev is None else self.f_prev.copy()
+        return (f_prev, [u.copy() for u in self._pending])
+
+    def set_state(self, state: tuple) -> None:
         """Restore :meth:`get_state`; the solver restarts cold (same optimum, more iterations)."""
-        (f_prev,) = state
+        f_prev, pending = state
         self.f_prev = None if f_prev is None else np.array(f_prev, dtype=float)
+        self._pending = [np.array(u, dtype=float) for u in pending]
         self.solver.reset()
 
 

@@ -43,26 +43,34 @@ def simulate(
     duration: float,
     x0: np.ndarray | None = None,
     substeps: int = 1,
+    delay: int = 1,
 ) -> SimResult:
-    """Run the closed loop for ``duration`` s from rest at x0 (default x_des(0))."""
+    """Run the closed loop for ``duration`` s from rest at x0 (default x_des(0)).
+
+    delay: cycles between the state a command is computed from and the cycle it is applied in;
+    1 (default) is the Jacobi co-simulation loop of sims/systems/CdprMpc.ssd (the command
+    computed at t_k from the state at t_k acts during [t_k+1, t_k+2]), 0 an ideal loop.
+    """
     robot, T = ctrl.robot, ctrl.T
     n = int(round(duration / T))
     x0 = np.asarray(x_des_of_t(0.0) if x0 is None else x0, dtype=float)
     z = np.concatenate([x0, np.zeros(6)])
     f = np.full(robot.m, ctrl.f_ref)
     est = ReferenceEstimator()
+    queue = [f.copy() for _ in range(int(delay))]
     out = {k: [] for k in ("t", "x", "x_des", "f_cmd", "status", "iterations", "p")}
     for i in range(n):
         t = i * T
         xdes = np.asarray(x_des_of_t(t), dtype=float)
         xd_des, xdd_des = est.update(xdes, T)
         res = ctrl.step(xdes, z[:6], z[6:], f, xd_des, xdd_des)
-        f = res.f_cmd
+        queue.append(res.f_cmd)
+        f = queue.pop(0)  # applied during this cycle
         for k, v in (
             ("t", t),
             ("x", z[:6].copy()),
             ("x_des", xdes),
-            ("f_cmd", f.copy()),
+            ("f_cmd", res.f_cmd.copy()),
             ("status", res.status),
             ("iterations", res.iterations),
             ("p", res.p),

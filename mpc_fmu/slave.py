@@ -70,6 +70,20 @@ class MpcController(FmuSlave):
         self.add_parameter("w_f", _W.w_f, unit="1/N2", description="|f - f_ref| weight (Eq. 9)")
         self.add_parameter("w_df", _W.w_df, unit="1/N2", description="force variation weight")
         self.add_parameter(
+            "q_term_vel", _W.q_term_vel, unit="s2/m2", description="terminal velocity weight"
+        )
+        self.add_parameter(
+            "q_term_angvel",
+            _W.q_term_angvel,
+            unit="s2/rad2",
+            description="terminal angular velocity weight",
+        )
+        self.add_parameter(
+            "input_delay",
+            DEFAULTS["input_delay"],
+            description="cycles before a command acts (1: Jacobi co-simulation loop)",
+        )
+        self.add_parameter(
             "f_min", robot.f_min, unit="N", description="lower force limit (Eq. 4)", tunable=True
         )
         self.add_parameter(
@@ -124,7 +138,14 @@ class MpcController(FmuSlave):
             blocks=self.blocks,
             sample_time=self.sample_time,
             weights=MpcWeights(
-                self.q_pos, self.q_rot, self.q_vel, self.q_angvel, self.w_f, self.w_df
+                self.q_pos,
+                self.q_rot,
+                self.q_vel,
+                self.q_angvel,
+                self.w_f,
+                self.w_df,
+                self.q_term_vel,
+                self.q_term_angvel,
             ),
             f_ref=self.f_ref,
             f_min=self.f_min,
@@ -132,6 +153,7 @@ class MpcController(FmuSlave):
             p_scale=self.p_scale,
             kinematics=self.kinematics,
             solver=self.solver,
+            input_delay=self.input_delay,
         )
         self.reference.reset()
         self.f_cmd[:] = np.clip(self.f, self.f_min, self.f_max)

@@ -169,6 +169,40 @@ def test_target_outside_wfw_keeps_forces_feasible():
     assert res.position_error[-1] > 5e-3
 
 
+def test_target_outside_wfw_settles_at_the_border():
+    """After the stop at r3 (outside the wrench-feasible workspace) the platform comes to rest
+    at a pose it can hold with feasible forces instead of swinging about the border (without
+    the terminal velocity cost: |r - r_des| between 24 and 72 mm to the end), in the loop with
+    the Jacobi co-simulation's one cycle of delay."""
+    traj = PointToPoint(np.zeros(6), np.array([*POSITIONS["r3"], 0, 0, 0]), 1.0, t_start=0.0)
+    res = simulate(MpcController(ROBOT), traj.pose, traj.t_end + 1.5, delay=1)
+    assert np.all(res.status == SOLVED)
+    assert np.all(res.f_cmd >= ROBOT.f_min) and np.all(res.f_cmd <= ROBOT.f_max)
+    after = res.t > traj.t_end
+    e = res.position_error
+    assert e[after].max() < 60e-3  # one overshoot back into the workspace, no 90 mm swing
+    last = res.t > res.t[-1] - 0.3
+    assert np.ptp(e[last]) < 0.5e-3  # settled: varies by < 0.5 mm over the last 0.3 s
+    assert np.abs(res.x[-1, :3] - res.x[-50, :3]).max() < 0.1e-3  # at rest
+    assert 30e-3 < e[-1] < 60e-3  # held near the border, short of the unreachable target
+
+
+def test_input_delay_model_matches_the_delayed_loop():
+    """With input_delay = 1 the prediction applies the pending command during the first step:
+    the predicted state after one step equals the model's response to that command."""
+    x = np.array([0.03, -0.02, 0.01, 0.0, 0.0, 0.0])
+    xd = np.array([0.2, 0.1, -0.1, 0.0, 0.0, 0.0])
+    ctrl = MpcController(ROBOT, input_delay=1)
+    u0 = _balanced(ROBOT, x)
+    pending = [u0 + 0.3]
+    G, psi = ctrl.prediction(x, xd, u0, pending)
+    Ad, Bd, cd = discretize(linearize(ROBOT, x, xd, u0), ctrl.T)
+    z1 = Bd @ (pending[0] - u0) + cd
+    np.testing.assert_allclose(psi[0], Ad @ z1 + cd, rtol=1e-10, atol=1e-14)
+    # the first block acts from the second step on: it moves z_2 by Bd only
+    np.testing.assert_allclose(G[0][:, :8], Bd, rtol=1e-10, atol=1e-14)
+
+
 def test_infeasible_limits_fall_back_to_last_feasible_command():
     x = np.zeros(6)
     ctrl = MpcController(ROBOT)
