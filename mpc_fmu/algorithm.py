@@ -5,6 +5,7 @@ Each cycle (sample time T, default 1 ms) solves one quadratic program over the c
     minimize   (1/N) sum_{k=1..N} |z_k - z_ref,k|^2_Q                       (pose/twist error)
              + w_df sum_{j=0..Nc-1} |U_j - U_{j-1}|^2                       (force variation)
              + (w_f / N) sum_{k=0..N-1} |u_k - f_ref 1|^2                   (|f^|, Eq. 9)
+             + |t_N - t_ref,N|^2_Qterm                       (terminal twist: able to stop)
     subject to f_min <= U_j <= f_max   for every block j                    (Eq. 4, hard)
 
 Prediction model: z = [x; t] (pose x = [r; Cardan angles], twist t = [v; omega], omega in K0),
@@ -68,6 +69,11 @@ class MpcWeights:
         from f_ref (about 0.01 mm at r2 on the rigid platform).
     w_df (1/N^2): force changes between blocks (smoothness; 1 N of change costs as much as
         0.3 N of f^ held over the horizon).
+    q_term_vel (s^2/m^2), q_term_angvel (s^2/rad^2): the twist at the end of the horizon
+        against the reference's (zero at rest): every plan must end able to stop. Without it
+        the 20 ms horizon is greedy outside the wrench-feasible workspace and the platform
+        swings about the border (r3: 24 to 72 mm); 3e5 (1 mm/s like 0.17 mm) settles it
+        (docs/mpc.md, "Settling outside the workspace").
     """
 
     q_pos: float = 1.0e7
