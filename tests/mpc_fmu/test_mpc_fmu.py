@@ -57,7 +57,8 @@ def test_wrong_step_size_is_refused(mpc_fmu_path: Path):
     from fmpy.fmi1 import FMICallException
 
     with pytest.raises(FMICallException):
-        simulate_fmu(str(mpc_fmu_path), stop_time=0.01, step_size=1.5e-3)
+        # fmpy takes the co-simulation communication step from output_interval
+        simulate_fmu(str(mpc_fmu_path), stop_time=0.01, output_interval=1.5e-3)
 
 
 def test_infeasible_limits_are_reported_logged_and_fall_back(mpc_fmu_path: Path, open_fmu):
