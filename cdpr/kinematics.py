@@ -117,21 +117,23 @@ def inverse_kinematics(
         r, R = x[:3], rotation_matrix(x[3:])
     elif r is None or R is None:
         raise ValueError("give either the pose x or both r and R")
-    Rb = robot.b @ R.T
-    B = Rb + r
+    RbT = R @ robot.b_T
+    Rb = RbT.T
     r_p = robot.pulley_radius
     if model == "point" or not robot.has_pulleys:
-        d = robot.a - B
+        d = robot.a - (Rb + r)
         l = np.sqrt((d * d).sum(axis=1))
         u = d / l[:, None]
         return Kinematics(l, u, Rb, structure_matrix(u, Rb), np.zeros(robot.m))
 
-    # hot path of every controller cycle: few, whole-array numpy calls
-    e_w = robot.swivel_axis
-    v = B - robot.a
-    v_w = (v * e_w).sum(axis=1)
-    v_perp = v - v_w[:, None] * e_w
-    n_perp = np.sqrt((v_perp * v_perp).sum(axis=1))
+    # hot path of every controller cycle: whole-array numpy calls on (3, m) rows, so that no
+    # broadcast needs an [:, None] and the structure matrix is filled in place
+    e_w = robot.swivel_axis_T
+    v = RbT - robot.a_T
+    v += r[:, None]
+    v_w = (v * e_w).sum(axis=0)
+    v_perp = v - v_w * e_w
+    n_perp = np.sqrt((v_perp * v_perp).sum(axis=0))
     if n_perp.min() < 1e-9:
         i = int(np.argmin(n_perp)) + 1
         raise ValueError(f"pulley model undefined: distal anchor {i} lies on its swivel axis")
@@ -148,9 +150,16 @@ def inverse_kinematics(
     s = (w_u * l_free + v_w * r_p) * inv_rho2
     c = (v_w * l_free - w_u * r_p) * inv_rho2
     phi = np.arctan2(s, c) % (2.0 * np.pi)
-    # u = -(sin phi e_u + cos phi e_w), with e_u = v_perp / |v_perp|
-    u = -((s / n_perp)[:, None] * v_perp + c[:, None] * e_w)
-    return Kinematics(r_p * phi + l_free, u, Rb, structure_matrix(u, Rb), phi)
+    # u = -(sin phi e_u + cos phi e_w), with e_u = v_perp / |v_perp|, written into A^T's rows
+    AT = np.empty((6, robot.m))
+    uT = AT[:3]
+    np.multiply(s / n_perp, v_perp, out=uT)
+    uT += c * e_w
+    np.negative(uT, out=uT)
+    AT[3] = RbT[1] * uT[2] - RbT[2] * uT[1]
+    AT[4] = RbT[2] * uT[0] - RbT[0] * uT[2]
+    AT[5] = RbT[0] * uT[1] - RbT[1] * uT[0]
+    return Kinematics(r_p * phi + l_free, uT.T, Rb, AT, phi)
 
 
 def length_jacobian(kin: Kinematics, x: np.ndarray) -> np.ndarray:

@@ -26,6 +26,11 @@ IPANEMA_MINI_FILE = Path(str(resources.files("cdpr") / "data" / "ipanema_mini.to
 EXTRA_TABLES = ("model_errors", "drive", "sensor")
 
 
+def _read_only(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
+
+
 class RobotFileError(ValueError):
     """A robot description is incomplete or physically invalid. The message names the field."""
 
@@ -101,6 +106,21 @@ class Robot:
         )
 
     __hash__ = object.__hash__
+
+    @cached_property
+    def a_T(self) -> np.ndarray:
+        """(3, m) proximal anchors, one row per coordinate (the kinematics' hot path layout)."""
+        return _read_only(np.ascontiguousarray(self.a.T))
+
+    @cached_property
+    def b_T(self) -> np.ndarray:
+        """(3, m) distal anchors, one row per coordinate."""
+        return _read_only(np.ascontiguousarray(self.b.T))
+
+    @cached_property
+    def swivel_axis_T(self) -> np.ndarray:
+        """(3, m) swivel axes, one row per coordinate."""
+        return _read_only(np.ascontiguousarray(self.swivel_axis.T))
 
     @cached_property
     def has_pulleys(self) -> bool:

@@ -129,10 +129,11 @@ def force_correction(
     """
     f_hat = f - f_ref
     p = 1.0 + p_scale * force_limit_violation(f, f_min, f_max)
-    scale = float(np.abs(f_hat).max())
     if p == 1.0:
         delta_f = -f_hat  # Eq. 10, which Eq. 13 equals for p = 1
-    elif scale == 0.0:
+        return N.T @ delta_f, delta_f, p
+    scale = float(np.abs(f_hat).max())
+    if scale == 0.0:
         delta_f = np.zeros_like(f_hat)
     else:
         direction = signed_power(f_hat / scale, p)
