@@ -143,7 +143,8 @@ def static_equilibrium(
                 r_try = _wrench_residual(robot, x_try, L0, model, extra_mass, off, we)[0]
             except ValueError:  # kinematics undefined there
                 r_try = None
-            if r_try is not None and float(np.max(np.abs(r_try))) < res:
+            # near the solution the residual is at round-off level and need not decrease
+            if r_try is not None and (float(np.max(np.abs(r_try))) < res or res < 1e3 * tol):
                 break
             t *= 0.5
         x = x_try
