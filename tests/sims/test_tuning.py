@@ -21,10 +21,15 @@ from sims.tuning import (
     PAPER,
     StepData,
     TuningError,
+    closed_loop_step,
     design_pid,
+    fit_pi_step_model,
     fit_step_model,
+    g_from_closed_loop,
+    g_tf_from_closed_loop,
     read_step_csv,
     run_step_experiment,
+    step_metrics,
     tune,
 )
 
@@ -349,7 +354,119 @@ def test_step_experiment_in_cosimulation(built_fmus):
     assert data.step_index == 500
     rise = data.f_mean[-100:].mean() - data.f_mean[400:500].mean()
     assert rise == pytest.approx(5.0 * K_p / (1.0 + K_p), rel=0.05)
-    # this plant answers within a few ms and rings near the sampling rate: no low-order model
-    # with a dead time fits it, and the tool says so instead of designing from a bad fit
-    with pytest.raises(ValueError, match="does not fit"):
-        tune(data, w_gc=14.3, phi_m=90.0, K_i=14.3)
+    # the P-only response rings near the sampling rate; the paper's targets need K_p <= 0 on
+    # this plant (almost no phase at w_gc), and the tool says so instead of designing
+    with pytest.raises(TuningError, match="K_p = Re R"):
+        tune(data)
+
+
+# --- checking a design: closed-loop step metrics ---------------------------------------------
+
+
+def _step_signal(y_of_tau, t_step=0.5, t_end=1.5, dt=1e-3, u0=15.0, u1=20.0):
+    t = np.arange(round(t_end / dt) + 1) * dt
+    tau = t - t_step
+    y = u0 + np.where(tau >= 0.0, y_of_tau(np.maximum(tau, 0.0)), 0.0)
+    return t, np.where(t >= t_step - 1e-12, u1, u0), y
+
+
+def test_step_metrics_first_order_with_delay():
+    """y = 15 + 5 K (1 - e^{-(t - t_s - T)/tau}): no overshoot, t_settle = T + tau ln 50,
+    t_rise = tau ln 9, steady-state error 5 (K - 1)."""
+    T, tau, K = 0.004, 0.05, 0.99
+    t, u, y = _step_signal(lambda s: 5 * K * np.where(s > T, 1 - np.exp(-(s - T) / tau), 0.0))
+    m = step_metrics(t, u, y)
+    assert m["status"] == "settled" and not m["diverged"]
+    assert m["overshoot_pct"] == pytest.approx(0.0, abs=1e-4)
+    assert m["settling_time_s"] == pytest.approx(T + tau * math.log(50.0), abs=2e-5)
+    assert m["rise_time_s"] == pytest.approx(tau * math.log(9.0), abs=2e-5)
+    assert m["steady_state_error_n"] == pytest.approx(5 * (K - 1), abs=1e-6)
+
+
+def test_step_metrics_second_order():
+    """Underdamped 2nd order: overshoot exp(-pi zeta / sqrt(1 - zeta^2)); the 2 % settling time
+    is the last root of |y - 1| = 0.02 of the closed form (found here with brentq)."""
+    from scipy.optimize import brentq
+
+    zeta, w = 0.3, 40.0
+    wd = w * math.sqrt(1 - zeta**2)
+
+    def unit(s):
+        return 1 - np.exp(-zeta * w * s) * (
+            np.cos(wd * s) + zeta / math.sqrt(1 - zeta**2) * np.sin(wd * s)
+        )
+
+    t, u, y = _step_signal(lambda s: 5 * unit(s))
+    m = step_metrics(t, u, y)
+    assert m["overshoot_pct"] == pytest.approx(
+        100 * math.exp(-math.pi * zeta / math.sqrt(1 - zeta**2)), abs=0.01
+    )
+    s = np.linspace(0, 1.0, 1_000_001)
+    out = np.flatnonzero(np.abs(unit(s) - 1) > 0.02)[-1]
+    t_settle = brentq(lambda x: abs(unit(x) - 1) - 0.02, s[out], s[out + 1])
+    assert m["settling_time_s"] == pytest.approx(t_settle, abs=1e-3)
+    assert m["steady_state_error_n"] == pytest.approx(0.0, abs=1e-4)
+    # a response that runs away is a result, not an exception
+    t, u, y = _step_signal(lambda s: -15.0 * np.minimum(s / 0.01, 1.0))
+    assert step_metrics(t, u, y)["status"] == "diverged"
+
+
+def test_closed_loop_step_in_cosimulation(built_fmus):
+    """The co-simulation's gains settle; the paper's diverge on this plant, reported, no raise."""
+    from sims.systems import LOOP_GAINS
+
+    fmu_dir = built_fmus["CdprPlant"].parent
+    gains = {k: LOOP_GAINS[k] for k in ("K_p", "K_i", "K_d")}
+    res = closed_loop_step(gains, 15.0, 20.0, 0.5, 1.5, fmu_dir=fmu_dir)
+    assert res["ok"] and res["status"] == "settled"
+    assert 0.1 < res["settling_time_s"] < 0.5  # integral-dominated, tau ~ 1 / K_i
+    assert abs(res["steady_state_error_n"]) < 0.02 and res["overshoot_pct"] < 2.0
+    assert res["data"].time.size == 1501
+    paper = closed_loop_step({k: PAPER[k] for k in ("K_p", "K_i", "K_d")}, fmu_dir=fmu_dir)
+    assert paper["status"] in ("diverged", "failed") and paper["settling_time_s"] is None
+
+
+# --- identification from a PI loop (generalized Eq. 16) ---------------------------------------
+
+
+G_TRUE = control.tf([1.2], [0.02, 1.0])  # a known plant: 1.2 / (1 + 0.02 s)
+PI_ID = {"K_p": 0.01, "K_i": 20.0}
+
+
+def test_eq16_inversion_with_pid_recovers_G():
+    """M = R G / (1 + R G) with R = K_p + K_i / s + K_d s; G back, rational and pointwise."""
+    for kp, ki, kd in ((0.01, 20.0, 0.0), (0.5, 0.0, 0.0), (0.2, 10.0, 0.003)):
+        R = control.tf([kd, kp, ki], [1.0, 0.0]) if (ki or kd) else control.tf([kp], [1.0])
+        M = control.feedback(R * G_TRUE, 1)
+        G = g_tf_from_closed_loop(M, kp, ki, kd)
+        w = np.logspace(-1, 3, 50)
+        np.testing.assert_allclose(G(1j * w), G_TRUE(1j * w), rtol=1e-8)
+        assert np.min(np.abs(_poles_of(G))) > 1.0  # the pole at s = 0 of R (1 - M) cancelled
+        np.testing.assert_allclose(g_from_closed_loop(M(1j * w), w, kp, ki, kd), G_TRUE(1j * w))
+
+
+def _poles_of(sys):
+    return np.asarray((getattr(control, "poles", None) or control.pole)(sys))
+
+
+def test_pi_identification_recovers_G_on_synthetic_step():
+    """Step of the PI loop around the known G (python-control), fit M, invert Eq. 16."""
+    R = control.tf([PI_ID["K_p"], PI_ID["K_i"]], [1.0, 0.0])
+    M = control.feedback(R * G_TRUE, 1)
+    t = np.arange(1001) * 1e-3
+    k = 300
+    y = np.full(t.size, 15.0)
+    y[k:] += 5.0 * control.step_response(M, T=t[k:] - t[k]).outputs
+    y += 0.002 * np.random.default_rng(11).standard_normal(t.size)
+    data = StepData(t, np.where(t >= t[k] - 1e-12, 20.0, 15.0), y, "synthetic PI", PI_ID["K_p"])
+    m = fit_pi_step_model(data, PI_ID["K_p"], PI_ID["K_i"])
+    assert m.fit_r2 > 0.9999 and m.K_static == pytest.approx(1.0, abs=2e-3)
+    for w in (5.0, 14.3, 30.0):
+        g, g0 = complex(m.G_response(w)), complex(G_TRUE(1j * w))
+        assert abs(g) == pytest.approx(abs(g0), rel=0.01), w
+        assert math.degrees(np.angle(g / g0)) == pytest.approx(0.0, abs=0.5), w
+    res = tune(data, K_i_step=PI_ID["K_i"], w_gc=14.3, phi_m=80.0, K_d=0.0, model=m)
+    assert res["identification"] == "PI" and res["closed_loop_stable"]
+    R_true = -np.exp(1j * math.radians(80.0)) / complex(G_TRUE(1j * 14.3))
+    assert res["K_p"] == pytest.approx(R_true.real, rel=0.05)  # Eq. 17 on the true G
+    assert res["phase_margin_deg"] == pytest.approx(80.0, abs=1e-6)
