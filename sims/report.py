@@ -1,8 +1,10 @@
 """``cdpr-fcn reproduce``: the paper's evaluation (Section 4) in simulation, and ``report.md``.
 
 Runs the disturbance experiment at r0, r1, r2 (Table 2, Figure 7) and the three trajectories at
-0, 1/3, 2/3 and 1 m/s (Figure 8) for the IK and the FCN controller, writes every run's CSV and
-JSON summary, the figures as PNG, and ``report.md`` with the tables next to the paper's numbers.
+0, 1/3, 2/3 and 1 m/s (Figure 8) for the IK and the FCN controller, the FCN-versus-MPC comparison
+on trajectory 3 at 1 m/s with the per-cycle cost (Figure 6, Section 4.2) and the tuning of
+Section 3.4 on this plant; writes every run's CSV and JSON summary, the figures as PNG, and
+``report.md`` with the tables next to the paper's numbers.
 """
 
 from __future__ import annotations
@@ -230,6 +232,10 @@ def reproduce(
     _figure6(fig6, out_dir / "figure6_fcn_vs_mpc.png")
     cost = _cost(cost_cycles)
     log(f"cost: fcn {cost['fcn_step_us']} us, mpc {cost['mpc_step_us']} us per cycle")
+    from sims.tuning import tuning_report_section
+
+    tuning_section = tuning_report_section(settings.fmu_dir)
+    log("tuning: Section 3.4 on this plant and closed-loop steps of f_ref")
     wall = time.perf_counter() - t0
     summary = {
         "table2": [dict(v, paper=PAPER_TABLE2[k]) for k, v in table2.items()],
@@ -241,6 +247,8 @@ def reproduce(
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     _write_report(out_dir, table2, traj, wall, settings)
     _append_comparison(out_dir / "report.md", {k: v[0] for k, v in fig6.items()}, cost)
+    with (out_dir / "report.md").open("a") as fh:
+        fh.write("\n" + "\n".join(tuning_section) + "\n")
     return summary
 
 

@@ -308,7 +308,7 @@ def static_line(
     *,
     n_poses: int = 50,
     ramp: float = 0.1,
-    hold: float = 0.5,
+    hold: float = 0.35,
     window: float = 0.05,
     out_dir: Path | None = None,
 ) -> tuple[dict[str, Any], Result]:

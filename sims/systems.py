@@ -125,18 +125,19 @@ def system_ssd(
 
 
 # The FCN gains of the co-simulation: the paper's K_i = 14.3 and p_scale = 2 (Section 4.1), with
-# K_p and K_d from Section 3.4's Eqs. 17 and 18 applied to THIS plant (`cdpr-fcn tune`, gain
-# crossover w_gc = K_i = 14.3 rad/s, phase margin 90 deg), not the paper's robot:
-# - this plant's force response G to a length offset is its static gain with almost no lag at
-#   w_gc (-1.2 deg), so Eq. 17 leaves K_p = Re R(j w_gc) ~ 0.02 (positive only for phase
-#   margins above 88.8 deg; the paper's 80 deg is unreachable with K_p > 0), and Eq. 18 with
-#   K_i = 14.3 leaves K_d ~ 0.002, which we drop (a 1 ms difference amplifies the first-sample
-#   force spike of the cable damping eta, about 3x the static gain);
-# - measured in the loop: the paper's K_d = 0.0063 makes it diverge within 20 ms; the paper's
-#   K_p = 0.206 chatters at the loop's Nyquist rate once p > 1 (the signed power of Eq. 11 raises
-#   the loop gain beyond the limits, as the paper warns for large w_gc); K_p <= 0.05 does not.
-# The paper's robot had a slower G (about -26 deg at 17.6 rad/s and 0.15 at 194 rad/s, from its
-# Section 4.1 numbers), which its gains fit.
+# K_p and K_d from Section 3.4's Eqs. 17 and 18 applied to THIS plant (`cdpr-fcn tune`,
+# docs/tuning.md), not to the paper's robot:
+# - this plant's G (force response to Eq. 19's offsets, identified from a PI-loop step) is its
+#   static gain with almost no phase at the crossover (+2 deg at 14.3 rad/s; the paper's robot:
+#   about -26 deg at 17.6 rad/s), so Eq. 17 gives K_p > 0 only for phase margins above ~92 deg
+#   (the paper's 80 deg is unreachable); at w_gc = K_i = 14.3 rad/s and 95 deg it gives
+#   K_p = 0.05 with K_d = 0, practically the same loop as K_p = 0.02 used here (closed-loop step
+#   of f_ref: both settle in 0.29 s without overshoot);
+# - any derivative diverges on this plant: a 1 ms difference amplifies the first-sample force
+#   spike of the cable damping eta (~3x the static gain; the paper's robot: |G| = 0.15 at
+#   194 rad/s). The paper's K_d = 0.0063 diverges within 20 ms, and its K_p = 0.206 chatters at
+#   the loop's Nyquist rate once p > 1 (the signed power of Eq. 11 raises the loop gain beyond
+#   the limits, as the paper warns for large w_gc); K_p <= 0.05 does not.
 LOOP_GAINS = {"K_p": 0.02, "K_i": 14.3, "K_d": 0.0, "p_scale": 2.0}
 
 
