@@ -272,6 +272,7 @@ def _cost(cycles: int) -> dict[str, Any]:
 
 def _append_comparison(report: Path, comp: dict[str, dict[str, Any]], cost: dict[str, Any]) -> None:
     lines = [
+        "",
         "## FCN versus MPC (Figure 6 analogue)",
         "",
         "Trajectory 3 (r0 -> r3, ending outside the wrench-feasible workspace) at 1 m/s. The MPC "
