@@ -29,9 +29,15 @@ def machine_info() -> str:
                     break
     except OSError:
         pass
+    try:
+        load = f", load average {os.getloadavg()[0]:.2f}"
+    except OSError:
+        load = ""
+    threads = os.environ.get("OPENBLAS_NUM_THREADS")
+    blas = f", BLAS threads {threads}" if threads else ""
     return (
         f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, "
-        f"numpy {np.__version__}, {platform.system()} {platform.release()}"
+        f"numpy {np.__version__}, {platform.system()} {platform.release()}{load}{blas}"
     )
 
 
