@@ -11,19 +11,27 @@ address.
 Workers and FMUs. Each point runs in a worker process through :func:`sims.master.simulate`,
 which unzips each FMU once per process (``sims.master._extracted``) and keeps the extraction for
 the process lifetime; a worker process lives for the whole sweep, so it extracts the FMUs once
-(when the sweep starts, :func:`prepare_worker`) and every later point reuses them. Workers get
+(when the sweep starts, :func:`prepare_worker`, which also runs the loop for one step so that
+the models' Python code is loaded before the first point) and every later point reuses them.
+The longest points (by simulated steps, :func:`estimated_steps`) are started first. Workers get
 the FMU directory's path and never build FMUs (the command line builds them once, before the
 cluster starts, if they are missing). pythonfmu FMUs run their model in the host's Python
 interpreter and are not safe to run as several instances at once in one process, so the local
 cluster has one thread per worker process, and a process-wide lock serializes the points of a
 worker that has more threads (an existing cluster started without ``--nthreads 1``).
 
-Instances are created and freed per point by the master: instantiating, initializing and
-freeing the three FMUs costs about 30 ms in a warm worker (the extraction, the shared libraries
-and the models' Python modules are already loaded), 1-5 % of even a short point. FMI's
-``fmi2Reset`` would not save that: pythonfmu 0.7 implements it by building a new model object,
-which is what instantiation does, and the master (one code path for every run) would need a
-second path to keep instances across runs. So the master's clean per-run instances are kept.
+Instances are created and freed per point by the master. Measured in a warm process (docs/
+sweeps.md): a whole run's setup and teardown (reading the three model descriptions, loading the
+FMU objects, instantiating, setting the parameters, initializing, freeing) is 15-17 ms, an
+upper bound of what keeping instances could save, 1-2 % of the shortest shipped point and
+0.1 % of a static one; ``fmi2Reset`` plus initialization alone costs 2.3 ms against 3.3 ms for
+free, instantiate and initialization (pythonfmu 0.7's reset builds a new model object, as
+instantiation does). Far below the 10 % that would justify a second code path in the master,
+so the master's clean per-run instances are kept.
+
+``--quick`` (:func:`quick_spec`): the first value of each grid axis except ``controller``, the
+first two random samples, durations capped (``QUICK``); ids of their own. ``compare_serial``
+(:func:`run_sweep`): the same sweep again on one worker in a fresh cache, ``speedup``.
 
 Results. Each point has a stable id, a hash of the experiment and its parameters; its result
 (status, error, the experiment's summary) is written to ``OUT/points/ID.json`` as soon as it
@@ -47,11 +55,12 @@ import os
 import re
 import socket
 import sys
+import tempfile
 import threading
 import time
 import tomllib
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -64,8 +73,14 @@ __all__ = [
     "SweepSpec",
     "Point",
     "SpecError",
+    "QUICK",
+    "SHIPPED_SPECS_DIR",
     "load_spec",
     "parse_spec",
+    "quick_spec",
+    "shipped_specs",
+    "resolve_spec",
+    "check_overrides",
     "expand_points",
     "point_id",
     "run_point",
@@ -96,6 +111,19 @@ DEFAULT_METRICS = {
 }
 #: arguments of the experiment functions a spec cannot set
 _NOT_SETTABLE = {"settings", "out_dir"}
+#: the shipped specs (package data): sims/sweeps/NAME.toml
+SHIPPED_SPECS_DIR = Path(__file__).resolve().parent / "sweeps"
+#: ``--quick``: caps on the experiments' durations (each point keeps its own value if smaller).
+#: Keyed by the function that runs the point: a trajectory at speed 0 is ``static_line``.
+QUICK: dict[str, dict[str, float | int]] = {
+    "disturbance": {"t_place": 0.5, "t_hold": 0.5, "t_after": 0.2, "window": 0.2},
+    "trajectory": {"t_start": 0.2, "t_after": 0.2},
+    "static_line": {"n_poses": 3, "hold": 0.2},
+}
+#: ``--quick``: random samples kept (the first ones, the same draws as the full sweep's)
+QUICK_SAMPLES = 2
+#: ``--quick``: grid axes kept whole (all other axes keep their first value)
+QUICK_WHOLE_AXES = ("controller",)
 _RANGE = re.compile(r"^(?P<base>[^\[\]]+)\[(?P<lo>\d+):(?P<hi>\d+)\]$")
 _MAX_DEFAULT_PLOTS = 6
 
@@ -126,6 +154,8 @@ class SweepSpec:
     random: dict[str, dict[str, Any]] = field(default_factory=dict)
     plot: PlotSpec = field(default_factory=PlotSpec)
     name: str = "sweep"
+    #: a ``--quick`` subset (:func:`quick_spec`): shortened runs, ids of their own
+    quick: bool = False
 
     @property
     def swept(self) -> list[str]:
@@ -155,8 +185,35 @@ def _experiment_function(name: str) -> Callable[..., tuple[dict[str, Any], Any]]
     return getattr(scenarios, EXPERIMENTS[name])
 
 
+def _point_function(experiment: str, parameters: Mapping[str, Any]) -> str:
+    """The function of sims.scenarios that runs a point: a trajectory at speed 0 is the static
+    case, :func:`~sims.scenarios.static_line` (which is what ``trajectory`` calls for it)."""
+    if experiment == "trajectory" and _is_zero(parameters.get("speed")):
+        return "static_line"
+    return EXPERIMENTS[experiment]
+
+
+def _is_zero(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and value == 0
+
+
+def _function_defaults(function: str) -> dict[str, Any]:
+    from sims import scenarios
+
+    sig = inspect.signature(getattr(scenarios, function))
+    return {
+        p.name: p.default
+        for p in sig.parameters.values()
+        if p.default is not inspect.Parameter.empty and p.name not in _NOT_SETTABLE
+    }
+
+
 def _experiment_arguments(name: str) -> tuple[set[str], set[str]]:
-    """(all settable argument names, the required ones) of an experiment function."""
+    """(all settable argument names, the required ones) of an experiment function.
+
+    A ``trajectory`` also takes the static case's keywords (``n_poses``, ``ramp``, ``hold``,
+    ``window`` of ``static_line``): they apply to its speed-0 points only.
+    """
     sig = inspect.signature(_experiment_function(name))
     names = {p for p in sig.parameters if p not in _NOT_SETTABLE}
     required = {
@@ -164,6 +221,8 @@ def _experiment_arguments(name: str) -> tuple[set[str], set[str]]:
         for p in sig.parameters.values()
         if p.name not in _NOT_SETTABLE and p.default is inspect.Parameter.empty
     }
+    if name == "trajectory":
+        names |= set(_function_defaults("static_line"))
     return names, required
 
 
@@ -322,6 +381,65 @@ def load_spec(path: str | Path) -> SweepSpec:
     return parse_spec(data, name=path.stem)
 
 
+def shipped_specs() -> dict[str, Path]:
+    """The specs shipped with the package (``sims/sweeps/*.toml``): name -> path."""
+    return {p.stem: p for p in sorted(SHIPPED_SPECS_DIR.glob("*.toml"))}
+
+
+def resolve_spec(spec: str | Path) -> Path:
+    """A spec's path: the file if it exists, else the shipped spec of that name
+    (``workspace``, ``robustness``, or ``sims/sweeps/workspace.toml`` outside the repository)."""
+    path = Path(spec)
+    if path.is_file():
+        return path
+    shipped = shipped_specs()
+    stem = path.name.removesuffix(".toml")
+    if stem in shipped and (path.parent == Path(".") or path.parent.name == "sweeps"):
+        return shipped[stem]
+    raise SpecError(
+        f"no sweep spec {str(spec)!r} (neither a file nor a shipped spec: "
+        f"{', '.join(shipped) or 'none'})"
+    )
+
+
+def quick_spec(spec: SweepSpec) -> SweepSpec:
+    """The ``--quick`` subset of a spec, for smoke tests.
+
+    - grid: the first value of every axis, except ``controller`` (``QUICK_WHOLE_AXES``), which
+      keeps all its values so that the controllers are still compared;
+    - random: the first ``QUICK_SAMPLES`` (2) samples, the same draws as the full sweep's;
+    - durations capped (``QUICK``; a point's own value is kept if smaller): disturbance
+      ``t_place``/``t_hold`` 0.5 s, ``t_after``/``window`` 0.2 s (1.2 s simulated instead of 9);
+      a moving trajectory ``t_start``/``t_after`` 0.2 s (its motion is kept whole); the static
+      case (speed 0) ``n_poses`` 3, ``hold`` 0.2 s (0.9 s simulated instead of 22.5).
+
+    The points carry the capped values as parameters and a ``quick`` mark in their id, so their
+    results never mix with the full sweep's in a cache; the name gets ``-quick``.
+    """
+    if spec.quick:
+        return spec
+    grid = {k: (v if k in QUICK_WHOLE_AXES else v[:1]) for k, v in spec.grid.items()}
+    n = min(spec.n, QUICK_SAMPLES) if spec.n is not None else None
+    return replace(spec, grid=grid, n=n, name=f"{spec.name}-quick", quick=True)
+
+
+def _quick_parameters(experiment: str, parameters: Mapping[str, Any]) -> dict[str, Any]:
+    """A point's parameters with the durations capped as ``QUICK`` says for its function."""
+    function = _point_function(experiment, parameters)
+    defaults = _function_defaults(function)
+    out = dict(parameters)
+    for key, cap in QUICK[function].items():
+        value = parameters.get(key, defaults[key])
+        out[key] = type(cap)(min(value, cap)) if isinstance(value, int | float) else cap
+    return out
+
+
+def check_overrides(spec: SweepSpec, fmu_dir: str | Path) -> None:
+    """Every ``Component.variable`` of the spec exists in that component's FMU in ``fmu_dir``;
+    raises :class:`SpecError` naming the key otherwise."""
+    _check_overrides(spec, Path(fmu_dir))
+
+
 # --- points -----------------------------------------------------------------------------------
 
 
@@ -329,18 +447,21 @@ def _canonical(value: Any) -> Any:
     return value.item() if isinstance(value, np.generic) else value
 
 
-def point_id(experiment: str, parameters: Mapping[str, Any]) -> str:
+def point_id(experiment: str, parameters: Mapping[str, Any], quick: bool = False) -> str:
     """A stable id of a point: 16 hex digits of SHA-256 over the experiment and its parameters.
 
     Independent of key order, and of the spec the point came from: the same run has the same
     id in any sweep, so a cached result serves every spec that contains it. Ints and floats are
     kept apart (``1`` and ``1.0`` are different ids; write a float as ``1.0`` throughout).
+    ``quick``: a point of a ``--quick`` subset; its id is different from any full point's.
     """
-    text = json.dumps(
-        {"experiment": experiment, "parameters": {k: _canonical(v) for k, v in parameters.items()}},
-        sort_keys=True,
-        separators=(",", ":"),
-    )
+    obj: dict[str, Any] = {
+        "experiment": experiment,
+        "parameters": {k: _canonical(v) for k, v in parameters.items()},
+    }
+    if quick:
+        obj["quick"] = True
+    text = json.dumps(obj, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
@@ -380,8 +501,9 @@ def expand_points(spec: SweepSpec) -> list[Point]:
 
     grid mode: the Cartesian product of [grid] (first key slowest). random mode: n samples of
     [random], each crossed with the whole [grid] (so that, e.g., IK and FCN see the same model
-    errors). [fixed] goes into every point. Keys with an index range ``v[a:b]`` set every
-    element (the same value in [fixed]/[grid]; an independent draw each in [random]).
+    errors). [fixed] goes into every point; a quick spec's points get its capped durations.
+    Keys with an index range ``v[a:b]`` set every element (the same value in [fixed]/[grid];
+    an independent draw each in [random]).
     """
     fixed = {k: v for key, v in spec.fixed.items() for k in _expand_key(key)}
     axes = list(spec.grid.items())
@@ -396,7 +518,9 @@ def expand_points(spec: SweepSpec) -> list[Point]:
         drawn = _draws(spec, sample) if sample is not None else {}
         for combo in combos:
             params = {**fixed, **combo, **drawn}
-            pid = point_id(spec.experiment, params)
+            if spec.quick:
+                params = _quick_parameters(spec.experiment, params)
+            pid = point_id(spec.experiment, params, quick=spec.quick)
             if pid not in seen:
                 seen.add(pid)
                 points.append(Point(pid, params, sample))
@@ -422,8 +546,12 @@ def run_point(experiment: str, parameters: Mapping[str, Any], fmu_dir: str) -> d
 
     ``parameters``: the point's expanded keys; those with a dot are FMU parameter overrides,
     ``preset``/``step`` go to the settings, the rest are arguments of the experiment function.
+    A trajectory at speed 0 runs :func:`~sims.scenarios.static_line` directly (as ``trajectory``
+    would), so that its own keywords (``n_poses``, ``hold``, ...) reach it; each function gets
+    only the keywords it takes (a moving point ignores ``n_poses``, the static one ``t_after``).
     Returns ``{"status": "ok"|"failed", "error", "summary", "wall_s", "worker"}``.
     """
+    from sims import scenarios
     from sims.scenarios import Settings
 
     t0 = time.perf_counter()
@@ -433,8 +561,12 @@ def run_point(experiment: str, parameters: Mapping[str, Any], fmu_dir: str) -> d
         overrides = {k: v for k, v in parameters.items() if "." in k}
         extra = {k: SETTINGS_KEYS[k](v) for k, v in parameters.items() if k in SETTINGS_KEYS}
         settings = Settings(fmu_dir=Path(fmu_dir), parameters=overrides, progress=False, **extra)
+        function = getattr(scenarios, _point_function(experiment, parameters))
+        if experiment == "trajectory":
+            takes = inspect.signature(function).parameters
+            kwargs = {k: v for k, v in kwargs.items() if k in takes}
         with _RUN_LOCK:
-            summary, _ = _experiment_function(experiment)(settings=settings, **kwargs)
+            summary, _ = function(settings=settings, **kwargs)
         summary = {k: _scalar(v) for k, v in summary.items()}
         status, error = "ok", None
     except Exception as exc:  # a point's failure is data, the sweep goes on
@@ -453,13 +585,17 @@ def _fmu_files(fmu_dir: Path) -> list[Path]:
     return sorted(Path(fmu_dir).glob("*.fmu"))
 
 
-def prepare_worker(fmu_dir: str) -> dict[str, Any]:
+def prepare_worker(fmu_dir: str, warm: Sequence[str] = ()) -> dict[str, Any]:
     """Run on every worker before the points: check the FMUs and extract them (once per process).
 
+    warm: systems (.ssd paths) to run for one step, so that the FMUs' shared libraries and the
+        models' Python modules are loaded before the first point (~0.7 s, once per process)
+        instead of inside it. A failing warm-up is reported (``warm_error``), not raised: the
+        points then fail with their own errors.
     Returns ``{"pid", "fmus"}`` or ``{"pid", "error"}`` (e.g. the directory is not visible on
     that worker's machine). Nothing is built here.
     """
-    from sims.master import _extracted
+    from sims.master import _extracted, read_ssd, simulate
 
     fmus = _fmu_files(Path(fmu_dir))
     if not fmus:
@@ -469,7 +605,55 @@ def prepare_worker(fmu_dir: str) -> dict[str, Any]:
             _extracted(fmu)
     except Exception as exc:
         return {"pid": os.getpid(), "error": f"{type(exc).__name__}: {exc}"}
-    return {"pid": os.getpid(), "fmus": [f.name for f in fmus]}
+    out: dict[str, Any] = {"pid": os.getpid(), "fmus": [f.name for f in fmus]}
+    for ssd in warm:
+        try:
+            system = read_ssd(ssd)
+            step = system.step_size or 1e-3
+            with _RUN_LOCK:
+                simulate(system, fmu_dir, step, step, progress=False)
+        except Exception as exc:
+            out["warm_error"] = f"{Path(ssd).name}: {type(exc).__name__}: {exc}"
+    return out
+
+
+def _systems_of(spec: SweepSpec, points: Sequence[Point]) -> list[str]:
+    """The .ssd files the points run (to warm the workers with)."""
+    from sims.systems import FCN_LOOP_SSD, MPC_LOOP_SSD
+
+    mpc = {p.parameters.get("controller") == "mpc" for p in points}
+    ssds = {MPC_LOOP_SSD if m else FCN_LOOP_SSD for m in mpc}
+    return sorted(str(s) for s in ssds)
+
+
+def estimated_steps(experiment: str, parameters: Mapping[str, Any]) -> float:
+    """The communication steps a point simulates (its cost, to run the longest points first).
+
+    0 when it cannot be told (the point will fail anyway, or has an odd target).
+    """
+    try:
+        function = _point_function(experiment, parameters)
+        args = {**_function_defaults(function), **parameters}
+        step = float(parameters.get("step", 1e-3))
+        if function == "disturbance":
+            sim = args["t_place"] + args["t_hold"] + args["t_after"]
+        elif function == "static_line":
+            sim = args["n_poses"] * (args["ramp"] + args["hold"])
+        else:
+            from cdpr import POSITIONS
+            from trajectory_fmu.profile import PointToPoint
+
+            def pose(target: Any) -> np.ndarray:
+                xyz = POSITIONS[target] if isinstance(target, str) else target
+                return np.array([*xyz, 0.0, 0.0, 0.0], dtype=float)
+
+            profile = PointToPoint(
+                pose("r0"), pose(args["target"]), args["speed"], args["a_max"], args["t_start"]
+            )
+            sim = profile.t_end + args["t_after"]
+        return max(float(sim) / step, 0.0)
+    except Exception:
+        return 0.0
 
 
 def _check_overrides(spec: SweepSpec, fmu_dir: Path) -> None:
@@ -536,13 +720,19 @@ def _client(scheduler: str | None, workers: int) -> Iterator[Any]:
         finally:
             client.close()
         return
-    cluster = LocalCluster(
-        n_workers=workers,
-        threads_per_worker=1,
-        processes=True,
-        dashboard_address=None,
-        silence_logs=logging.WARNING,
-    )
+    import dask
+
+    # No statistical profiler in the workers: it wakes a thread every 10 ms that takes the GIL
+    # from the point being simulated (there is no dashboard to show its profiles). Measured:
+    # points on a lone worker 20-25 % faster without it (docs/sweeps.md).
+    with dask.config.set({"distributed.worker.profile.enabled": False}):
+        cluster = LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+            silence_logs=logging.WARNING,
+        )
     try:
         client = Client(cluster)
         try:
@@ -572,6 +762,7 @@ def run_sweep(
     retry_failed: bool = False,
     progress: bool = True,
     log: Callable[[str], None] | None = None,
+    compare_serial: bool = False,
 ) -> dict[str, Any]:
     """Run every point not yet in ``out_dir``'s cache on Dask; write the table and the plots.
 
@@ -579,11 +770,99 @@ def run_sweep(
         ``workers`` processes with one thread each. The workers must see ``fmu_dir`` and have
         this package installed.
     retry_failed: also rerun the points whose cached result is a failure.
+    compare_serial: a benchmark. Run every point (the cache is not read, its entries are
+        overwritten), then the same sweep again on one worker (a local one-worker cluster, or
+        one worker of ``scheduler``'s cluster) in a fresh temporary cache, and report
+        ``speedup`` = its ``wall_s`` / this run's ``wall_s``.
     Returns the paths of the table and plots, the counts (``points``, ``done``: computed now
     and ok, ``failed``: computed now and failed, ``skipped``: taken from the cache,
-    ``rows_ok``/``rows_failed``: in the table) and ``wall_s``.
+    ``rows_ok``/``rows_failed``: in the table), ``wall_s`` (the whole run: cluster start, warm
+    workers, points, table and plots), ``compute_s`` (first point submitted to last result in),
+    ``speedup`` (None without ``compare_serial``; with it also ``serial_wall_s``,
+    ``serial_compute_s``, ``speedup_compute`` and ``serial_equal``: every point has the same
+    status and summary, wall times aside, in both runs).
     """
     say = log or (lambda msg: print(msg, file=sys.stderr))
+    _import_driver_modules()
+    result, records = _sweep_once(
+        spec,
+        fmu_dir,
+        out_dir,
+        scheduler=scheduler,
+        workers=workers,
+        retry_failed=retry_failed,
+        use_cache=not compare_serial,
+        one_worker=False,
+        progress=progress,
+        say=say,
+    )
+    result["speedup"] = None
+    if not compare_serial:
+        return result
+    say(f"sweep {spec.name}: again on one worker, for the speedup")
+    with tempfile.TemporaryDirectory(prefix="cdpr-fcn-sweep-serial-") as tmp:
+        serial, serial_records = _sweep_once(
+            spec,
+            fmu_dir,
+            tmp,
+            scheduler=scheduler,
+            workers=1,
+            retry_failed=False,
+            use_cache=False,
+            one_worker=True,
+            progress=progress,
+            say=say,
+        )
+    result["serial_wall_s"] = serial["wall_s"]
+    result["serial_compute_s"] = serial["compute_s"]
+    result["speedup"] = serial["wall_s"] / result["wall_s"]
+    result["speedup_compute"] = (
+        serial["compute_s"] / result["compute_s"] if result["compute_s"] else None
+    )
+    result["serial_equal"] = _same_results(records, serial_records)
+    return result
+
+
+def _import_driver_modules() -> None:
+    """Import what a sweep's driver uses before its clock starts: in a ``compare_serial`` the
+    first run would otherwise pay the imports (about 1-2 s, matplotlib most) and the second
+    not, which is no property of the number of workers."""
+    import dask.distributed  # noqa: F401
+    import fmpy  # noqa: F401
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot  # noqa: F401
+    import tqdm  # noqa: F401
+
+
+def _comparable(record: Mapping[str, Any]) -> tuple[str, str]:
+    summary = {k: v for k, v in record.get("summary", {}).items() if k != "wall_s"}
+    return record["status"], json.dumps(summary, sort_keys=True, default=_scalar)
+
+
+def _same_results(a: Mapping[str, Mapping[str, Any]], b: Mapping[str, Mapping[str, Any]]) -> bool:
+    return a.keys() == b.keys() and all(_comparable(a[k]) == _comparable(b[k]) for k in a)
+
+
+def _sweep_once(
+    spec: SweepSpec,
+    fmu_dir: str | Path,
+    out_dir: str | Path,
+    *,
+    scheduler: str | None,
+    workers: int,
+    retry_failed: bool,
+    use_cache: bool,
+    one_worker: bool,
+    progress: bool,
+    say: Callable[[str], None],
+) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
+    """One run of the sweep (see :func:`run_sweep`): (its result, the records by point id).
+
+    use_cache: False reruns every point. one_worker: on a ``scheduler``'s cluster, only its
+    first worker runs points.
+    """
     t0 = time.perf_counter()
     fmu_dir = Path(fmu_dir).resolve()
     out_dir = Path(out_dir)
@@ -596,7 +875,7 @@ def run_sweep(
     records: dict[str, dict[str, Any]] = {}
     todo: list[Point] = []
     for p in points:
-        cached = _read_cached(cache, p.id)
+        cached = _read_cached(cache, p.id) if use_cache else None
         if cached is not None and (cached["status"] == "ok" or not retry_failed):
             records[p.id] = cached
         else:
@@ -605,6 +884,7 @@ def run_sweep(
     done = failed = 0
     n_workers = 0
     address = None
+    compute_s = None
     say(f"sweep {spec.name}: {len(points)} points, {skipped} cached, {len(todo)} to run")
     try:
         if todo:
@@ -613,21 +893,31 @@ def run_sweep(
             with _client(scheduler, workers) as client:
                 address = client.scheduler.address
                 info = client.scheduler_info()["workers"]
-                n_workers = len(info)
-                threads = {w["nthreads"] for w in info.values()}
+                only = [sorted(info)[0]] if one_worker and scheduler and info else None
+                n_workers = len(only or info)
+                threads = {w["nthreads"] for a, w in info.items() if not only or a in only}
                 if any(t > 1 for t in threads):
                     say(
                         "sweep: workers with several threads: pythonfmu FMUs are not "
                         "thread-safe, so each worker process runs one point at a time; start "
                         "workers with `dask worker ADDRESS --nthreads 1 --nworkers N`"
                     )
-                ready = client.run(prepare_worker, str(fmu_dir))
+                # extract the FMUs and load the models on every worker, before any point
+                ready = client.run(
+                    prepare_worker, str(fmu_dir), _systems_of(spec, todo), workers=only
+                )
                 bad = {w: r["error"] for w, r in ready.items() if "error" in r}
                 if bad:
                     raise FileNotFoundError(
                         f"FMUs not usable on worker(s) {bad}: the workers need the FMU "
                         f"directory {fmu_dir} (a shared file system) and this package installed"
                     )
+                t_submit = time.perf_counter()
+                # the longest points first (submitted first, and Dask runs higher priorities
+                # first): the last points to finish are short ones, so no worker idles long at
+                # the end while another finishes a long one
+                steps = {p.id: estimated_steps(spec.experiment, p.parameters) for p in todo}
+                todo = sorted(todo, key=lambda p: -steps[p.id])
                 futures = {
                     client.submit(
                         run_point,
@@ -636,6 +926,9 @@ def run_sweep(
                         str(fmu_dir),
                         key=f"sweep-{p.id}-{os.urandom(3).hex()}",
                         pure=False,
+                        priority=int(steps[p.id]),
+                        workers=only,
+                        allow_other_workers=False,
                     ): p
                     for p in todo
                 }
@@ -657,6 +950,7 @@ def run_sweep(
                         "id": p.id,
                         "experiment": spec.experiment,
                         "sample": p.sample,
+                        "quick": spec.quick,
                         "parameters": p.parameters,
                         **res,
                     }
@@ -670,6 +964,7 @@ def run_sweep(
                     if bar.disable and progress:
                         state = "ok" if record["status"] == "ok" else f"FAILED ({record['error']})"
                         say(f"sweep: {i}/{len(todo)} {p.id} {state}")
+                compute_s = time.perf_counter() - t_submit
                 bar.close()
     finally:
         # also when interrupted: the table and plots of what is done so far
@@ -677,9 +972,10 @@ def run_sweep(
         table = write_table(rows, out_dir / "results.csv", spec)
         plots = plot_sweep(spec, rows, out_dir / "plots")
     wall = time.perf_counter() - t0
-    return {
+    result = {
         "spec": spec.name,
         "experiment": spec.experiment,
+        "quick": spec.quick,
         "table": str(table),
         "plots": [str(p) for p in plots],
         "cache": str(cache),
@@ -692,8 +988,10 @@ def run_sweep(
         "workers": n_workers,
         "scheduler": address,
         "wall_s": wall,
+        "compute_s": compute_s,
         "points_per_min": (done + failed) / wall * 60.0 if done + failed else None,
     }
+    return result, records
 
 
 # --- table and plots --------------------------------------------------------------------------
@@ -884,12 +1182,15 @@ def cli_run(
     prepare_fmus: Callable[[str], Path] | None = None,
     log: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
-    """``cdpr-fcn sweep``: the spec ``args.spec``, ``--scheduler``, ``--workers``, ``--out``,
-    ``--fmu-dir`` (built once by ``prepare_fmus`` if missing), ``--retry-failed``, ``--json``.
+    """``cdpr-fcn sweep``: the spec ``args.spec`` (a file, or a shipped spec's name),
+    ``--scheduler``, ``--workers``, ``--out``, ``--fmu-dir`` (built once by ``prepare_fmus`` if
+    missing), ``--retry-failed``, ``--quick``, ``--compare-serial``, ``--json``.
     """
     for name in ("distributed", "distributed.scheduler", "distributed.worker"):
         logging.getLogger(name).setLevel(logging.WARNING)
-    spec = load_spec(args.spec)
+    spec = load_spec(resolve_spec(args.spec))
+    if getattr(args, "quick", False):
+        spec = quick_spec(spec)
     if args.workers is not None and args.workers < 1:
         raise ValueError("--workers must be >= 1")
     workers = args.workers or 2
@@ -909,6 +1210,7 @@ def cli_run(
             workers=workers,
             retry_failed=args.retry_failed,
             log=log,
+            compare_serial=getattr(args, "compare_serial", False),
         )
 
 
@@ -922,4 +1224,10 @@ def cli_text(r: Mapping[str, Any]) -> str:
         f"table: {r['table']} ({r['rows_ok']} ok, {r['rows_failed']} failed)",
     ]
     lines += [f"plot: {p}" for p in r["plots"]]
+    if r.get("speedup") is not None:
+        same = "the same results" if r["serial_equal"] else "DIFFERENT results"
+        lines.append(
+            f"speedup {r['speedup']:.2f} on {r['workers']} workers: one worker took "
+            f"{r['serial_wall_s']:.1f} s ({same}); points alone {r['speedup_compute']:.2f}"
+        )
     return "\n".join(lines)

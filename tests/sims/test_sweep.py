@@ -1,6 +1,8 @@
-"""Tests of sims/sweep.py: spec parsing and sampling, a sweep on a two-worker local Dask cluster
-(one row per point, a failing point recorded, FMUs extracted once per worker, the same numbers as
-an in-process run), resume, and ``cdpr-fcn sweep --json`` (one JSON object on stdout only).
+"""Tests of sims/sweep.py: spec parsing and sampling, the ``--quick`` subset, the shipped specs
+(sims/sweeps/*.toml) against the built FMUs, a sweep on a two-worker local Dask cluster (one row
+per point, a failing point recorded, FMUs extracted once per worker, the same numbers as an
+in-process run), resume, ``--compare-serial`` (a speedup, the same results on one worker), and
+``cdpr-fcn sweep --json`` (one JSON object on stdout only).
 
 The experiments are tiny disturbances (0.45 s of simulated time each).
 """
@@ -9,6 +11,7 @@ from __future__ import annotations
 
 import copy
 import csv
+import inspect
 import json
 import subprocess
 import sys
@@ -18,7 +21,20 @@ from typing import Any
 
 import pytest
 
-from sims.sweep import SpecError, expand_points, load_spec, parse_spec, run_sweep
+from sims.scenarios import static_line
+from sims.sweep import (
+    QUICK,
+    SpecError,
+    check_overrides,
+    estimated_steps,
+    expand_points,
+    load_spec,
+    parse_spec,
+    quick_spec,
+    resolve_spec,
+    run_sweep,
+    shipped_specs,
+)
 
 TINY = {"position": "r1", "t_place": 0.2, "t_hold": 0.2, "t_after": 0.05, "window": 0.1}
 
@@ -153,6 +169,108 @@ def test_random_spec_errors(random: dict[str, Any], message: str) -> None:
         parse_spec(spec)
 
 
+def test_quick_keeps_the_first_value_of_each_axis_but_the_controller() -> None:
+    spec = parse_spec(
+        {
+            "sweep": {"experiment": "trajectory"},
+            "fixed": {"t_after": 0.1},
+            "grid": {
+                "target": ["r1", "r2", "r3"],
+                "speed": [0.0, 0.5, 1.0],
+                "controller": ["ik", "fcn"],
+            },
+        },
+        name="ws",
+    )
+    quick = quick_spec(spec)
+    assert quick.quick and quick.name == "ws-quick" and quick_spec(quick) is quick
+    assert quick.grid == {"target": ["r1"], "speed": [0.0], "controller": ["ik", "fcn"]}
+    points = expand_points(quick)
+    assert [(p.parameters["target"], p.parameters["controller"]) for p in points] == [
+        ("r1", "ik"),
+        ("r1", "fcn"),
+    ]
+    # speed 0 is the static case: shortened to 3 poses of 0.2 s hold (t_after is not its own)
+    for p in points:
+        assert p.parameters["n_poses"] == 3 and p.parameters["hold"] == 0.2
+    assert 0 < estimated_steps("trajectory", points[0].parameters) < 1000
+    full = expand_points(spec)
+    static = inspect.signature(static_line).parameters
+    n, period = static["n_poses"].default, static["ramp"].default + static["hold"].default
+    assert estimated_steps("trajectory", full[0].parameters) == pytest.approx(n * period / 1e-3)
+    # a moving point keeps its motion; its rest after the motion is capped, a smaller value kept
+    moving = expand_points(quick_spec(_replace_grid(spec, speed=[1.0])))
+    assert all(p.parameters["t_after"] == 0.1 and p.parameters["t_start"] == 0.2 for p in moving)
+    assert all("n_poses" not in p.parameters for p in moving)
+    # quick results have ids of their own, never a full point's
+    assert not {p.id for p in points} & {p.id for p in full}
+    same = parse_spec({**GRID_SPEC, "fixed": {**TINY, "t_after": 0.05}})
+    assert not {p.id for p in expand_points(quick_spec(same))} & {p.id for p in expand_points(same)}
+
+
+def _replace_grid(spec: Any, **axes: list[Any]) -> Any:
+    import dataclasses
+
+    return dataclasses.replace(spec, grid={**spec.grid, **axes})
+
+
+def test_quick_takes_two_random_samples_with_the_full_draws() -> None:
+    spec = parse_spec(RANDOM_SPEC)
+    points = expand_points(quick_spec(spec))
+    assert [(p.sample, p.parameters["controller"]) for p in points] == [
+        (0, "ik"),
+        (0, "fcn"),
+        (1, "ik"),
+        (1, "fcn"),
+    ]
+    full = {(p.sample, p.parameters["controller"]): p for p in expand_points(spec)}
+    cap = QUICK["disturbance"]
+    for p in points:
+        f = full[(p.sample, p.parameters["controller"])].parameters
+        assert p.parameters["Plant.mass_error"] == f["Plant.mass_error"]
+        for key, value in cap.items():
+            assert p.parameters[key] == min(value, f.get(key, value))
+    assert points[0].parameters["t_place"] == 0.2  # TINY's is smaller than the cap: kept
+
+
+def test_shipped_specs(built_fmus: dict[str, Path]) -> None:
+    """The issue's two specs are shipped (package data), parse, and name only parameters the
+    built FMUs have; the workspace sweep is the paper's 3 lines x 4 speeds x IK/FCN."""
+    from cdpr import POSITIONS
+    from sims.scenarios import CONTROLLERS
+
+    shipped = shipped_specs()
+    assert {"workspace", "robustness"} <= set(shipped)
+    assert resolve_spec("workspace") == shipped["workspace"]
+    assert resolve_spec("sims/sweeps/robustness.toml").samefile(shipped["robustness"])
+    with pytest.raises(SpecError, match="no sweep spec"):
+        resolve_spec("no_such_spec")
+    for path in shipped.values():
+        spec = load_spec(path)
+        check_overrides(spec, _fmu_dir(built_fmus))
+        points = expand_points(spec)
+        quick = expand_points(quick_spec(spec))
+        assert 0 < len(quick) <= 4 < len(points)
+        for p in points:
+            assert p.parameters["controller"] in CONTROLLERS
+            assert p.parameters.get("target", p.parameters.get("position")) in POSITIONS
+    ws = load_spec(shipped["workspace"])
+    assert ws.experiment == "trajectory" and ws.mode == "grid"
+    assert ws.grid["target"] == ["r1", "r2", "r3"]
+    assert ws.grid["speed"] == pytest.approx([0.0, 1 / 3, 2 / 3, 1.0])
+    assert ws.grid["controller"] == ["ik", "fcn"]
+    assert len(expand_points(ws)) == 24
+    rob = load_spec(shipped["robustness"])
+    assert rob.mode == "random" and rob.grid["controller"] == ["ik", "fcn"]
+    assert {"Plant.k_c_rel", "Plant.mass_error"} <= set(rob.random)
+    assert any(k.startswith("Plant.anchor_error") for k in rob.random)
+    # package data: pyproject ships them
+    import tomllib
+
+    pyproject = tomllib.loads((Path(__file__).parents[2] / "pyproject.toml").read_text())
+    assert "sweeps/*.toml" in pyproject["tool"]["setuptools"]["package-data"]["sims"]
+
+
 def test_random_mode_needs_n_and_seed() -> None:
     spec = copy.deepcopy(RANDOM_SPEC)
     del spec["sweep"]["seed"]
@@ -235,6 +353,33 @@ def test_sweep_on_two_workers_records_failures_and_resumes(
     assert len(bad) == 2 and all("controller must be one of" in r["error"] for r in bad)
 
 
+def test_compare_serial_reports_a_speedup(
+    cluster: Any, built_fmus: dict[str, Path], tmp_path: Path
+) -> None:
+    """--compare-serial: both runs compute every point (the cache is not read), the serial one
+    on one worker (here: one worker of the existing cluster) in a fresh cache; the results are
+    the same. (No threshold: a benchmark, not a timed test.)"""
+    spec = parse_spec(
+        {"sweep": {"experiment": "disturbance"}, "fixed": TINY, "grid": {"controller": ["ik"]}}
+    )
+    out, address = tmp_path / "cmp", cluster.scheduler.address
+    kw: dict[str, Any] = {"scheduler": address, "progress": False, "log": lambda m: None}
+    first = run_sweep(spec, _fmu_dir(built_fmus), out, **kw)
+    assert first["speedup"] is None and first["done"] == 1
+    result = run_sweep(spec, _fmu_dir(built_fmus), out, compare_serial=True, **kw)
+    assert (result["points"], result["done"], result["skipped"], result["failed"]) == (1, 1, 0, 0)
+    assert result["workers"] == 2
+    assert result["speedup"] > 0 and result["speedup_compute"] > 0
+    assert result["speedup"] == pytest.approx(result["serial_wall_s"] / result["wall_s"])
+    assert result["serial_equal"] is True
+    # the serial run's cache was a temporary one: only the parallel run's point is in OUT
+    assert [f.name for f in (out / "points").glob("*.json")] == [f"{_first_id(spec)}.json"]
+
+
+def _first_id(spec: Any) -> str:
+    return expand_points(spec)[0].id
+
+
 def test_unknown_fmu_parameter_is_refused_before_running(
     built_fmus: dict[str, Path], tmp_path: Path
 ) -> None:
@@ -245,8 +390,9 @@ def test_unknown_fmu_parameter_is_refused_before_running(
 
 
 def test_cli_json_is_one_object_on_stdout(built_fmus: dict[str, Path], tmp_path: Path) -> None:
-    """A real process and its own local cluster: the failing point's FMU traceback (which the
-    FMU prints) and Dask's logs must not reach stdout."""
+    """A real process and its own local clusters (two workers, then one for --compare-serial):
+    the failing point's FMU traceback (which the FMU prints) and Dask's logs must not reach
+    stdout; the JSON has the issue's keys."""
     spec = tmp_path / "cli.toml"
     spec.write_text(
         '[sweep]\nexperiment = "disturbance"\n'
@@ -256,6 +402,7 @@ def test_cli_json_is_one_object_on_stdout(built_fmus: dict[str, Path], tmp_path:
     )
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "sims.cli", "sweep", str(spec), "--json", "--workers", "2"]
+    cmd += ["--compare-serial"]  # also a local one-worker cluster
     cmd += ["--fmu-dir", str(_fmu_dir(built_fmus)), "--out", str(out)]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
@@ -266,4 +413,6 @@ def test_cli_json_is_one_object_on_stdout(built_fmus: dict[str, Path], tmp_path:
     assert Path(result["table"]) == out / "results.csv"
     assert len(_rows(out / "results.csv")) == 2
     assert "PlantParameterError" in proc.stderr  # the FMU's traceback went to stderr
+    assert {"points", "failed", "wall_s", "speedup"} <= set(result)
     assert isinstance(result["wall_s"], float)
+    assert result["speedup"] > 0 and result["serial_equal"] is True
