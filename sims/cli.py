@@ -8,12 +8,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 __all__ = ["main"]
 
@@ -33,6 +32,8 @@ def _emit(result: dict[str, Any], as_json: bool, text: Callable[[dict[str, Any]]
 
 
 def _json_default(obj: Any) -> Any:
+    import numpy as np
+
     if isinstance(obj, np.ndarray):
         return obj.tolist()
     if isinstance(obj, np.generic):
@@ -363,6 +364,13 @@ def _add_tune_command(sub: Any) -> None:
         '"time","Controller.f_ref","Controller.f_mean"); needs --k-p-step',
     )
     t.add_argument("--k-p-step", type=float, metavar="KP", help="K_p of the step experiment")
+    t.add_argument(
+        "--k-i-step",
+        type=float,
+        metavar="KI",
+        help="identify from a PI loop K_p_step + KI/s instead of P-only (G = M / (R (1 - M)), "
+        "Eq. 16 generalized; co-simulated with --k-p-step default 0.01)",
+    )
     t.add_argument("--w-gc", type=float, default=17.6, help="gain crossover (rad/s)")
     t.add_argument("--phi-m", type=float, default=80.0, help="phase margin (deg)")
     free = t.add_mutually_exclusive_group()
@@ -370,7 +378,12 @@ def _add_tune_command(sub: Any) -> None:
     free.add_argument("--k-d", type=float, help="derivative gain instead of K_i")
     free.add_argument("--gain-margin-db", type=float, metavar="X", help="wanted gain margin (dB)")
     free.add_argument("--w-pc", type=float, metavar="X", help="wanted phase crossover (rad/s)")
-    t.add_argument("--order", choices=("auto", "2", "3"), default="auto", help="model order")
+    t.add_argument(
+        "--order",
+        choices=("auto", "1", "2", "3"),
+        default="auto",
+        help="model order (P-only: 2 or 3; PI path: 1 or 2)",
+    )
     t.add_argument("--fmu-dir", default="build/fmus", metavar="DIR", help="built FMUs")
     t.add_argument("--f-ref0", type=float, default=15.0, help="f_ref before the step (N)")
     t.add_argument("--f-ref1", type=float, default=20.0, help="f_ref after the step (N)")
@@ -380,6 +393,12 @@ def _add_tune_command(sub: Any) -> None:
         "--position", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("X", "Y", "Z")
     )
     t.add_argument("--plot", metavar="FILE.png", help="step fit and Bode plot of H = R G")
+    t.add_argument(
+        "--check",
+        action="store_true",
+        help="closed-loop step of f_ref with the designed gains in the co-simulation "
+        "(overshoot, settling time, steady-state error)",
+    )
     t.add_argument("--json", action="store_true", help="print one JSON object")
     t.set_defaults(func=_cmd_tune)
 
@@ -492,7 +511,9 @@ def _add_sweep_command(sub: Any) -> None:
         "cluster. Results: DIR/results.csv (one row per point, failures with their error), "
         "DIR/plots/*.png, and DIR/points/ID.json, from which a rerun resumes.",
     )
-    s.add_argument("spec", metavar="SPEC.toml")
+    s.add_argument(
+        "spec", metavar="SPEC.toml", help="a spec file, or a shipped spec: workspace, robustness"
+    )
     s.add_argument(
         "--scheduler", metavar="ADDRESS", help="an existing Dask scheduler (tcp://HOST:8786)"
     )
@@ -512,12 +533,30 @@ def _add_sweep_command(sub: Any) -> None:
     s.add_argument(
         "--retry-failed", action="store_true", help="rerun the points that failed before"
     )
+    s.add_argument(
+        "--quick",
+        action="store_true",
+        help="a smoke test: the first value of each grid axis but controller, 2 random samples, "
+        "shortened runs (docs/sweeps.md); results of their own, default out/sweeps/<name>-quick",
+    )
+    s.add_argument(
+        "--compare-serial",
+        action="store_true",
+        help="benchmark: run every point, then again on one worker in a fresh cache, and report "
+        "speedup = serial wall / parallel wall",
+    )
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.set_defaults(func=_cmd_sweep)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``cdpr-fcn``."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["bench"] and "numpy" not in sys.modules:
+        # per-cycle timings single-threaded, as a controller on one PLC core runs: BLAS threads
+        # on the small matrices of one cycle only add contention (read when numpy loads BLAS)
+        for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+            os.environ.setdefault(var, "1")
     args = _parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
