@@ -157,6 +157,30 @@ MIN_FIT_R2 = 0.5
 _BIC_MARGIN = 10.0  # a higher order must lower the BIC by this much ("very strong" evidence)
 
 
+def _order_stats(
+    fits: dict[int, Any], yscale: float, sst: float, n: int, n_params: dict[int, int]
+) -> dict[int, dict[str, float]]:
+    """SSE, R^2 and BIC = n ln(SSE / n) + k ln(n) of each candidate order's least-squares fit."""
+    stats: dict[int, dict[str, float]] = {}
+    for ordr, fr in fits.items():
+        sse = float(np.sum((fr.fun * yscale) ** 2))
+        stats[ordr] = {
+            "sse": sse,
+            "fit_r2": 1.0 - sse / sst,
+            "bic": n * math.log(max(sse, 1e-300) / n) + n_params[ordr] * math.log(n),
+        }
+    return stats
+
+
+def _choose_order(stats: dict[int, dict[str, float]], order: int | str, low: int, high: int) -> int:
+    """The given order, or for "auto" the higher one only if it lowers the BIC by _BIC_MARGIN."""
+    if order != "auto":
+        return int(order)
+    if high in stats and stats[high]["bic"] < stats[low]["bic"] - _BIC_MARGIN:
+        return high
+    return low
+
+
 class TuningError(ValueError):
     """Bad input data or an infeasible design; the message says what and why."""
 
@@ -620,19 +644,8 @@ def fit_step_model(
         starts.append(np.r_[x2[:2], x2[2] + math.log(1.5), x2[3], 0.0, x2[2]])
         fits[3] = min((run(g, 3) for g in starts), key=lambda r: r.cost)
 
-    stats: dict[int, dict[str, float]] = {}
-    for ordr, fr in fits.items():
-        sse = float(np.sum((fr.fun * yscale) ** 2))
-        kpar = 5 if ordr == 2 else 6
-        stats[ordr] = {
-            "sse": sse,
-            "fit_r2": 1.0 - sse / sst,
-            "bic": n * math.log(max(sse, 1e-300) / n) + kpar * math.log(n),
-        }
-    if order == "auto":
-        chosen = 3 if 3 in stats and stats[3]["bic"] < stats[2]["bic"] - _BIC_MARGIN else 2
-    else:
-        chosen = int(order)
+    stats = _order_stats(fits, yscale, sst, n, {2: 5, 3: 6})
+    chosen = _choose_order(stats, order, 2, 3)
     x = fits[chosen].x
     return IdentifiedModel(
         order=chosen,
@@ -1208,19 +1221,8 @@ def fit_pi_step_model(
             for f, zeta in ((0.5, 1.0), (0.3, 1.5), (1.0, 0.7), (0.7, 0.4))
         ]
         fits[2] = min((run(g, 2) for g in starts2), key=lambda r_: r_.cost)
-    stats: dict[int, dict[str, float]] = {}
-    for ordr, fr in fits.items():
-        sse = float(np.sum((fr.fun * yscale) ** 2))
-        kpar = 4 if ordr == 1 else 5
-        stats[ordr] = {
-            "sse": sse,
-            "fit_r2": 1.0 - sse / sst,
-            "bic": n * math.log(max(sse, 1e-300) / n) + kpar * math.log(n),
-        }
-    if order == "auto":
-        chosen = 2 if 2 in stats and stats[2]["bic"] < stats[1]["bic"] - _BIC_MARGIN else 1
-    else:
-        chosen = int(order)
+    stats = _order_stats(fits, yscale, sst, n, {1: 4, 2: 5})
+    chosen = _choose_order(stats, order, 1, 2)
     x = fits[chosen].x
     common = {
         "y0": float(x[0]),
