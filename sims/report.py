@@ -45,6 +45,18 @@ def _plt() -> Any:
     return plt
 
 
+def _finish(fig: Any, ax: Any, title: str, path: Path, legend: str | None) -> None:
+    """Grid (and legends at ``legend``) on every axis, the title, save as PNG, close."""
+    for a in np.ravel(ax):
+        if legend is not None:
+            a.legend(fontsize=7, loc=legend)
+        a.grid(alpha=0.3)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    _plt().close(fig)
+
+
 def _figure7(results: dict[str, Result], t_place: float, path: Path) -> None:
     """Figure 7 analogue at r0: forces with their mean, |alpha|, |beta|, Delta r, Delta g_xyz."""
     plt = _plt()
@@ -70,13 +82,13 @@ def _figure7(results: dict[str, Result], t_place: float, path: Path) -> None:
     ax[2].set_ylabel("|Delta r| [mm]")
     ax[3].set_ylabel("Delta g_xyz [N]")
     ax[3].set_xlabel("time [s]")
-    for a in ax:
-        a.legend(fontsize=7, loc="upper right")
-        a.grid(alpha=0.3)
-    fig.suptitle("Disturbance rejection at r0 (2.916 kg placed and removed): Figure 7 analogue")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _finish(
+        fig,
+        ax,
+        "Disturbance rejection at r0 (2.916 kg placed and removed): Figure 7 analogue",
+        path,
+        legend="upper right",
+    )
 
 
 def _figure8(runs: dict[tuple[str, float, str], dict[str, Any]], path: Path) -> None:
@@ -103,12 +115,13 @@ def _figure8(runs: dict[tuple[str, float, str], dict[str, Any]], path: Path) -> 
     for row, name in enumerate(("mean force [N]", "p (Eq. 12)", "|alpha| [N]", "|beta| [N]")):
         ax[row, 0].set_ylabel(name)
     ax[0, 2].legend(fontsize=6, ncol=2)
-    for a in ax.flat:
-        a.grid(alpha=0.3)
-    fig.suptitle("Workspace investigation: Figure 8 analogue (dynamic runs include 1 s after stop)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _finish(
+        fig,
+        ax,
+        "Workspace investigation: Figure 8 analogue (dynamic runs include 1 s after stop)",
+        path,
+        legend=None,
+    )
 
 
 def _figure6(results: dict[str, tuple[dict[str, Any], Result]], path: Path) -> None:
@@ -137,13 +150,13 @@ def _figure6(results: dict[str, tuple[dict[str, Any], Result]], path: Path) -> N
     ax[2].set_ylabel("p (Eq. 12)")
     ax[3].set_ylabel("|r - r_des| [mm]")
     ax[3].set_xlabel("time [s]")
-    for a in ax:
-        a.legend(fontsize=7, loc="upper left")
-        a.grid(alpha=0.3)
-    fig.suptitle("FCN vs MPC, trajectory 3 (r0 -> r3) at 1 m/s: Figure 6 analogue")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _finish(
+        fig,
+        ax,
+        "FCN vs MPC, trajectory 3 (r0 -> r3) at 1 m/s: Figure 6 analogue",
+        path,
+        legend="upper left",
+    )
 
 
 def _series(summary: dict[str, Any], res: Result) -> dict[str, Any]:
