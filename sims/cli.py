@@ -179,6 +179,13 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument(
         "--only", action="append", metavar="NAME", help="run only this benchmark (repeatable)"
     )
+    b.add_argument(
+        "--blas-threads",
+        type=int,
+        metavar="N",
+        help="BLAS threads (default: the machine's; 1 times each controller on one core, as a "
+        "PLC runs it: it slows the MPC's larger matrix products, not the FCN)",
+    )
     b.add_argument("--json", action="store_true", help="print one JSON object")
     b.set_defaults(func=_cmd_bench)
 
@@ -552,11 +559,12 @@ def _add_sweep_command(sub: Any) -> None:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``cdpr-fcn``."""
     argv = sys.argv[1:] if argv is None else list(argv)
-    if argv[:1] == ["bench"] and "numpy" not in sys.modules:
-        # per-cycle timings single-threaded, as a controller on one PLC core runs: BLAS threads
-        # on the small matrices of one cycle only add contention (read when numpy loads BLAS)
-        for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-            os.environ.setdefault(var, "1")
+    if argv[:1] == ["bench"] and "--blas-threads" in argv and "numpy" not in sys.modules:
+        # BLAS reads its thread count when numpy loads it, i.e. before the parser runs
+        i = argv.index("--blas-threads")
+        if i + 1 < len(argv) and argv[i + 1].isdigit():
+            for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+                os.environ[var] = argv[i + 1]
     args = _parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
