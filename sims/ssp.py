@@ -245,14 +245,11 @@ def simulate_fmpy(
             if isinstance(value, str):
                 raise SspError(f"{name}: fmpy.ssp cannot set String variables")
             pset.parameters.append(Parameter(name=name, value=value))
-    guard = _start_values_as_initial_inputs() if initial_inputs == "start" else _nothing()
+    guard = (
+        _start_values_as_initial_inputs() if initial_inputs == "start" else contextlib.nullcontext()
+    )
     with guard:
         return simulate_ssp(str(ssp), stop_time=stop_time, step_size=step_size, parameter_set=pset)
-
-
-@contextlib.contextmanager
-def _nothing() -> Iterator[None]:
-    yield
 
 
 def simulate_fmpy_subprocess(
