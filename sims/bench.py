@@ -167,6 +167,32 @@ def bench_cosim(cycles: int) -> dict[str, float]:
     return {"cosim_rtf": round(stop / wall, 3), "cosim_sim_s": stop}
 
 
+def bench_setup(cycles: int) -> dict[str, float]:
+    """Set-up and tear-down of one run of the FCN loop: fresh instances against a reused pool.
+
+    ``simulate`` of a single 1 ms step, median over ``max(20, cycles // 250)`` runs: with fresh
+    instances (model descriptions read, 3 FMUs instantiated, parameters set, initialized,
+    terminated, freed) and with :class:`sims.master.InstancePool` (reset instead of freed and
+    instantiated; what a sweep worker does between points).
+    """
+    from sims.master import InstancePool, read_ssd, simulate
+    from sims.systems import FCN_LOOP_SSD
+
+    spec = read_ssd(FCN_LOOP_SSD)
+    runs = max(20, cycles // 250)
+    fmus = _fmus()
+
+    def run(pool: InstancePool | None) -> Callable[[int], object]:
+        return lambda k: simulate(spec, fmus, 1e-3, 1e-3, progress=False, pool=pool)
+
+    with InstancePool() as pool:
+        fresh, pooled = _timed(run(None), runs, 2), _timed(run(pool), runs, 2)
+    return {
+        "run_setup_ms": round(float(np.median(fresh)) / 1e3, 2),
+        "run_setup_pooled_ms": round(float(np.median(pooled)) / 1e3, 2),
+    }
+
+
 def bench_mpc(cycles: int) -> dict[str, float]:
     """One full MpcController cycle at the default and other horizons (mpc_fmu.bench)."""
     from mpc_fmu.bench import bench_mpc_step
@@ -180,6 +206,7 @@ BENCHMARKS: dict[str, Callable[[int], dict[str, float]]] = {
     "mpc": bench_mpc,
     "plant": bench_plant_step,
     "cosim": bench_cosim,
+    "setup": bench_setup,
 }
 
 

@@ -14,16 +14,19 @@ outputs at the end. Because no component sees another's output of the same step,
 which components step does not matter, and the same run always gives the same numbers.
 
 Everything is freed when the run ends, also when a step fails: the error names the component,
-the time, and the messages the FMU logged.
+the time, and the messages the FMU logged. A study of many runs passes an :class:`InstancePool`
+instead: the instances are then reset (``fmi2Reset``) at the end and reused by the next run.
 """
 
 from __future__ import annotations
 
 import atexit
+import contextlib
 import ctypes
 import shutil
 import tempfile
-from collections.abc import Callable, Mapping
+import threading
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -50,6 +53,7 @@ __all__ = [
     "Result",
     "write_csv",
     "fmi2_callbacks",
+    "InstancePool",
 ]
 
 _SSD_NS = {
@@ -185,18 +189,20 @@ def write_csv(result: Result, path: str | Path) -> Path:
 class _Instance:
     """A live FMU instance with prepared value-reference arrays for fast batched get/set."""
 
-    def __init__(self, spec: ComponentSpec, fmu_path: Path, unzip_dir: str, messages: list[str]):
-        self.name = spec.name
-        self.md = read_model_description(str(fmu_path), validate=False)
-        self.variables = {v.name: v for v in self.md.modelVariables}
-        self.messages = messages
+    def __init__(self, name: str, md: Any, unzip_dir: str):
+        self.name = name
+        self.md = md
+        self.variables = {v.name: v for v in md.modelVariables}
         self.slave = FMU2Slave(
-            guid=self.md.guid,
+            guid=md.guid,
             unzipDirectory=unzip_dir,
-            modelIdentifier=self.md.coSimulation.modelIdentifier,
-            instanceName=spec.name,
+            modelIdentifier=md.coSimulation.modelIdentifier,
+            instanceName=name,
         )
         self.instantiated = False
+        # where an InstancePool keeps it: (name, FMU path) and the FMU file it came from
+        self.slot: tuple[str, str] = (name, "")
+        self.key: _FmuKey | None = None
 
     def variable(self, name: str) -> Any:
         try:
@@ -214,6 +220,126 @@ class _Instance:
             self.slave.setBoolean([v.valueReference], [bool(value)])
         else:
             self.slave.setString([v.valueReference], [str(value)])
+
+
+_FmuKey = tuple[str, int, int]  # resolved path, size, mtime: a rebuilt FMU is another FMU
+
+
+def _fmu_key(fmu_path: Path) -> _FmuKey:
+    st = fmu_path.stat()
+    return (str(fmu_path.resolve()), st.st_size, st.st_mtime_ns)
+
+
+class InstancePool:
+    """Live FMU instances kept between runs of :func:`simulate` and reset before reuse.
+
+    ``simulate(..., pool=pool)`` takes each component's instance from the pool (matched by
+    component name and FMU file, size and mtime) or instantiates a new one, and gives it back
+    when the run ends, successful or not: the pool then calls ``fmi2Reset``, which FMI 2.0
+    allows in every state but after fmi2Fatal and which returns the instance to the state right
+    after ``fmi2Instantiate``, so the next run sets its parameters and initializes it like a new
+    one (pythonfmu builds a fresh model object in its reset: no state leaks from run to run).
+    An instance whose reset fails is freed and replaced by a new one when next asked for.
+    Without a pool, :func:`simulate` uses a private one that frees every instance at the end.
+
+    The pool also keeps the parsed model descriptions and one logger: messages go to the run
+    that currently uses the pool. One run at a time (pythonfmu instances share one Python
+    interpreter): a second thread's run waits. :meth:`close` frees the idle instances; the pool
+    is also a context manager.
+
+    Counters: ``instantiated`` (``fmi2Instantiate`` calls), ``reused`` (instances taken from
+    the pool), ``discarded`` (freed because their reset failed).
+    """
+
+    def __init__(self, keep: bool = True):
+        self.keep = keep
+        self.instantiated = 0
+        self.reused = 0
+        self.discarded = 0
+        self._idle: dict[tuple[str, str], tuple[_FmuKey, list[_Instance]]] = {}
+        self._descriptions: dict[_FmuKey, Any] = {}
+        self._sink: Callable[[str, int, str, str], None] | None = None
+        self._lock = threading.Lock()
+        self._callbacks = fmi2_callbacks(self._dispatch)
+
+    def _dispatch(self, name: str, status: int, category: str, text: str) -> None:
+        if self._sink is not None:
+            self._sink(name, status, category, text)
+
+    @contextlib.contextmanager
+    def _session(self, log: Callable[[str, int, str, str], None]) -> Iterator[list[_Instance]]:
+        """One run: messages go to ``log``; the instances the run appends are given back."""
+        taken: list[_Instance] = []
+        with self._lock:
+            self._sink = log
+            try:
+                yield taken
+            finally:
+                for inst in taken:
+                    self._give_back(inst)
+                self._sink = None
+
+    def _take(self, name: str, fmu_path: Path) -> _Instance:
+        key = _fmu_key(fmu_path)
+        slot = (name, key[0])
+        held_key, idle = self._idle.get(slot, (key, []))
+        if held_key != key:  # the FMU was rebuilt: its old instances are of no use
+            for inst in idle:
+                self._free(inst)
+            idle = []
+        self._idle[slot] = (key, idle)
+        if idle:
+            self.reused += 1
+            return idle.pop()
+        if key not in self._descriptions:
+            self._descriptions[key] = read_model_description(str(fmu_path), validate=False)
+        inst = _Instance(name, self._descriptions[key], _extracted(fmu_path))
+        # pythonfmu forwards log messages (errors included) only with logging on
+        inst.slave.instantiate(callbacks=self._callbacks, loggingOn=True)
+        inst.instantiated = True
+        inst.slot, inst.key = slot, key
+        self.instantiated += 1
+        return inst
+
+    def _give_back(self, inst: _Instance) -> None:
+        if not inst.instantiated:
+            return
+        if self.keep:
+            try:
+                inst.slave.reset()
+            except Exception:  # e.g. dead after fmi2Fatal: only freeing is left
+                self.discarded += 1
+            else:
+                held_key, idle = self._idle[inst.slot]
+                if held_key == inst.key:  # else the FMU was rebuilt while this one ran
+                    idle.append(inst)
+                    return
+        self._free(inst)
+
+    def _free(self, inst: _Instance) -> None:
+        try:
+            inst.slave.freeInstance()
+        except Exception:  # freeing must not hide an error being reported
+            pass
+        inst.instantiated = False
+
+    def idle(self) -> int:
+        """Instances waiting for a run."""
+        return sum(len(idle) for _, idle in self._idle.values())
+
+    def close(self) -> None:
+        """Free every idle instance (the pool stays usable: it instantiates anew)."""
+        with self._lock:
+            for _, idle in self._idle.values():
+                for inst in idle:
+                    self._free(inst)
+            self._idle.clear()
+
+    def __enter__(self) -> InstancePool:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 class _RealBlock:
@@ -246,6 +372,7 @@ def simulate(
     record: list[str] | None = None,
     progress: bool | None = None,
     log: Callable[[str], None] | None = None,
+    pool: InstancePool | None = None,
 ) -> Result:
     """Run the system from t = 0 to ``stop_time`` at a fixed communication step.
 
@@ -255,6 +382,8 @@ def simulate(
     record: the Real variables ``"Component.variable"`` to record (default: every output of
         every component, i.e. every connected signal at its source, plus the external inputs).
     progress: show a progress bar (default: when the run has more than 5,000 steps).
+    pool: take the instances from this :class:`InstancePool` and give them back (reset) at the
+        end, for studies of many runs; default: instantiate for this run and free at the end.
     """
     spec = system if isinstance(system, SystemSpec) else read_ssd(system)
     fmu_dir = Path(fmu_dir)
@@ -279,15 +408,14 @@ def simulate(
         if log is not None:
             log(f"[{name}] {text}")
 
-    callbacks = fmi2_callbacks(logger)
-
     def fail(comp: str, what: str, exc: Exception, t: float | None = None) -> MasterError:
         at = "" if t is None else f" at t = {t:.6g} s"
         logged = "; ".join(messages.get(comp, [])[-5:])
         detail = f": {logged}" if logged else ""
         return MasterError(f"component {comp} failed in {what}{at} ({exc}){detail}")
 
-    try:
+    pool = pool if pool is not None else InstancePool(keep=False)
+    with pool._session(logger) as taken:
         for comp in spec.components:
             fmu_path = fmu_dir / comp.source
             if not fmu_path.is_file():
@@ -295,15 +423,13 @@ def simulate(
                     f"FMU {comp.source} of component {comp.name} not found in {fmu_dir} "
                     "(run `cdpr-fcn build` first)"
                 )
-            inst = _Instance(comp, fmu_path, _extracted(fmu_path), messages[comp.name])
-            instances[comp.name] = inst
             try:
-                # pythonfmu forwards log messages (errors included) only with logging on
-                inst.slave.instantiate(callbacks=callbacks, loggingOn=True)
-                inst.instantiated = True
+                inst = pool._take(comp.name, fmu_path)
+                taken.append(inst)
                 inst.slave.setupExperiment(startTime=0.0, stopTime=stop_time)
             except Exception as exc:
                 raise fail(comp.name, "instantiation", exc) from None
+            instances[comp.name] = inst
 
         overrides: dict[str, dict[str, Any]] = {c.name: dict(c.parameters) for c in spec.components}
         for key, value in (parameters or {}).items():
@@ -460,16 +586,9 @@ def simulate(
             except Exception as exc:
                 raise fail(name, "terminate", exc, t_end) from None
         return Result(record_keys, data)
-    finally:
-        for inst in instances.values():
-            if inst.instantiated:
-                try:
-                    inst.slave.freeInstance()
-                except Exception:  # freeing must not hide the original error
-                    pass
 
 
-_EXTRACTED: dict[tuple[str, int, int], str] = {}
+_EXTRACTED: dict[_FmuKey, str] = {}
 _EXTRACT_ROOT: list[str] = []
 
 
@@ -481,8 +600,7 @@ def _extracted(fmu_path: Path) -> str:
     cause was pythonfmu 0.7 freeing the script's module dict, see ``fmu_common.KEEP_ALIVE``, and
     with that fixed it no longer reproduces.)
     """
-    st = fmu_path.stat()
-    key = (str(fmu_path.resolve()), st.st_size, st.st_mtime_ns)
+    key = _fmu_key(fmu_path)
     if key not in _EXTRACTED:
         if not _EXTRACT_ROOT:
             root = tempfile.mkdtemp(prefix="cdpr-fcn-fmus-")

@@ -19,7 +19,7 @@ import numpy as np
 
 from cdpr import POSITIONS, ipanema_mini
 from fcn_fmu.algorithm import PAPER_GAINS, force_limit_violation
-from sims.master import Result, SystemSpec, read_ssd, simulate, write_csv
+from sims.master import InstancePool, Result, SystemSpec, read_ssd, simulate, write_csv
 from sims.systems import FCN_LOOP_SSD, MPC_LOOP_SSD
 from trajectory_fmu.profile import DEFAULT_A_MAX, PointToPoint
 
@@ -51,6 +51,8 @@ class Settings:
     system: Path = FCN_LOOP_SSD
     # component name -> socket://HOST:PORT: that component runs at a remote peer (sims.hil)
     remote: dict[str, str] = field(default_factory=dict)
+    # live instances to reuse (reset between runs), e.g. a sweep worker's; None: new per run
+    pool: InstancePool | None = None
 
 
 def _pose(name_or_xyz: str | tuple[float, float, float]) -> np.ndarray:
@@ -99,6 +101,7 @@ def _run(
         parameters=params,
         inputs=inputs,
         progress=settings.progress,
+        pool=settings.pool,
     )
     return res, time.perf_counter() - t0
 

@@ -10,24 +10,19 @@ address.
 
 Workers and FMUs. Each point runs in a worker process through :func:`sims.master.simulate`,
 which unzips each FMU once per process (``sims.master._extracted``) and keeps the extraction for
-the process lifetime; a worker process lives for the whole sweep, so it extracts the FMUs once
-(when the sweep starts, :func:`prepare_worker`, which also runs the loop for one step so that
-the models' Python code is loaded before the first point) and every later point reuses them.
-The longest points (by simulated steps, :func:`estimated_steps`) are started first. Workers get
-the FMU directory's path and never build FMUs (the command line builds them once, before the
-cluster starts, if they are missing). pythonfmu FMUs run their model in the host's Python
-interpreter and are not safe to run as several instances at once in one process, so the local
-cluster has one thread per worker process, and a process-wide lock serializes the points of a
-worker that has more threads (an existing cluster started without ``--nthreads 1``).
-
-Instances are created and freed per point by the master. Measured in a warm process (docs/
-sweeps.md): a whole run's setup and teardown (reading the three model descriptions, loading the
-FMU objects, instantiating, setting the parameters, initializing, freeing) is 15-17 ms, an
-upper bound of what keeping instances could save, 1-2 % of the shortest shipped point and
-0.1 % of a static one; ``fmi2Reset`` plus initialization alone costs 2.3 ms against 3.3 ms for
-free, instantiate and initialization (pythonfmu 0.7's reset builds a new model object, as
-instantiation does). Far below the 10 % that would justify a second code path in the master,
-so the master's clean per-run instances are kept.
+the process lifetime. A worker process lives for the whole sweep and keeps one
+:class:`~sims.master.InstancePool` (:func:`worker_pool`): when the sweep starts,
+:func:`prepare_worker` extracts the FMUs and runs the loop for one step, which instantiates its
+three FMUs and loads the models' Python code; every later point takes those instances, and
+gives them back reset (``fmi2Reset``) when it ends, failed or not. So a worker instantiates each
+FMU once per sweep, not once per point (a point's record says how many it had to create:
+``instantiated``, 0 normally; only an instance whose reset fails is replaced). The longest points
+(by simulated steps, :func:`estimated_steps`) are started first. Workers get the FMU directory's
+path and never build FMUs (the command line builds them once, before the cluster starts, if
+they are missing). pythonfmu FMUs run their model in the host's Python interpreter and are not
+safe to run as several instances at once in one process, so the local cluster has one thread
+per worker process, and the pool runs one simulation at a time in a worker that has more
+threads (an existing cluster started without ``--nthreads 1``).
 
 ``--quick`` (:func:`quick_spec`): the first value of each grid axis except ``controller``, the
 first two random samples, durations capped (``QUICK``); ids of their own. ``compare_serial``
@@ -43,6 +38,7 @@ The table ``OUT/results.csv`` (one row per point of the spec) and the plots ``OU
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import csv
 import hashlib
@@ -62,9 +58,12 @@ import tomllib
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from sims.master import InstancePool
 
 __all__ = [
     "EXPERIMENTS",
@@ -529,8 +528,23 @@ def expand_points(spec: SweepSpec) -> list[Point]:
 
 # --- one point, on a worker -------------------------------------------------------------------
 
-# pythonfmu instances must not run concurrently in one process: one point at a time per process
-_RUN_LOCK = threading.Lock()
+# One pool per worker process: its points reuse the instances, reset between runs. The pool runs
+# one simulation at a time, which pythonfmu needs (its instances share the process' interpreter),
+# so a worker with several threads runs its points one after another.
+_POOL: InstancePool | None = None
+_POOL_LOCK = threading.Lock()
+
+
+def worker_pool() -> InstancePool:
+    """This process' :class:`~sims.master.InstancePool` (created on first use, freed at exit)."""
+    global _POOL
+    with _POOL_LOCK:
+        if _POOL is None:
+            from sims.master import InstancePool
+
+            _POOL = InstancePool()
+            atexit.register(_POOL.close)
+        return _POOL
 
 
 def _scalar(value: Any) -> Any:
@@ -549,24 +563,29 @@ def run_point(experiment: str, parameters: Mapping[str, Any], fmu_dir: str) -> d
     A trajectory at speed 0 runs :func:`~sims.scenarios.static_line` directly (as ``trajectory``
     would), so that its own keywords (``n_poses``, ``hold``, ...) reach it; each function gets
     only the keywords it takes (a moving point ignores ``n_poses``, the static one ``t_after``).
-    Returns ``{"status": "ok"|"failed", "error", "summary", "wall_s", "worker"}``.
+    Returns ``{"status": "ok"|"failed", "error", "summary", "wall_s", "worker", "instantiated"}``;
+    ``instantiated``: the FMU instances the point had to create (0 when it reused the worker's,
+    :func:`worker_pool`).
     """
     from sims import scenarios
     from sims.scenarios import Settings
 
     t0 = time.perf_counter()
     worker = f"{socket.gethostname()}:{os.getpid()}"
+    pool = worker_pool()
+    created = pool.instantiated
     try:
         kwargs = {k: v for k, v in parameters.items() if "." not in k and k not in SETTINGS_KEYS}
         overrides = {k: v for k, v in parameters.items() if "." in k}
         extra = {k: SETTINGS_KEYS[k](v) for k, v in parameters.items() if k in SETTINGS_KEYS}
-        settings = Settings(fmu_dir=Path(fmu_dir), parameters=overrides, progress=False, **extra)
+        settings = Settings(
+            fmu_dir=Path(fmu_dir), parameters=overrides, progress=False, pool=pool, **extra
+        )
         function = getattr(scenarios, _point_function(experiment, parameters))
         if experiment == "trajectory":
             takes = inspect.signature(function).parameters
             kwargs = {k: v for k, v in kwargs.items() if k in takes}
-        with _RUN_LOCK:
-            summary, _ = function(settings=settings, **kwargs)
+        summary, _ = function(settings=settings, **kwargs)
         summary = {k: _scalar(v) for k, v in summary.items()}
         status, error = "ok", None
     except Exception as exc:  # a point's failure is data, the sweep goes on
@@ -578,6 +597,7 @@ def run_point(experiment: str, parameters: Mapping[str, Any], fmu_dir: str) -> d
         "summary": summary,
         "wall_s": time.perf_counter() - t0,
         "worker": worker,
+        "instantiated": pool.instantiated - created,
     }
 
 
@@ -590,10 +610,11 @@ def prepare_worker(fmu_dir: str, warm: Sequence[str] = ()) -> dict[str, Any]:
 
     warm: systems (.ssd paths) to run for one step, so that the FMUs' shared libraries and the
         models' Python modules are loaded before the first point (~0.7 s, once per process)
-        instead of inside it. A failing warm-up is reported (``warm_error``), not raised: the
+        instead of inside it, and the instances the points will reuse are created
+        (:func:`worker_pool`). A failing warm-up is reported (``warm_error``), not raised: the
         points then fail with their own errors.
-    Returns ``{"pid", "fmus"}`` or ``{"pid", "error"}`` (e.g. the directory is not visible on
-    that worker's machine). Nothing is built here.
+    Returns ``{"pid", "fmus", "instantiated"}`` or ``{"pid", "error"}`` (e.g. the directory is
+    not visible on that worker's machine). Nothing is built here.
     """
     from sims.master import _extracted, read_ssd, simulate
 
@@ -606,14 +627,16 @@ def prepare_worker(fmu_dir: str, warm: Sequence[str] = ()) -> dict[str, Any]:
     except Exception as exc:
         return {"pid": os.getpid(), "error": f"{type(exc).__name__}: {exc}"}
     out: dict[str, Any] = {"pid": os.getpid(), "fmus": [f.name for f in fmus]}
+    pool = worker_pool()
+    created = pool.instantiated
     for ssd in warm:
         try:
             system = read_ssd(ssd)
             step = system.step_size or 1e-3
-            with _RUN_LOCK:
-                simulate(system, fmu_dir, step, step, progress=False)
+            simulate(system, fmu_dir, step, step, progress=False, pool=pool)
         except Exception as exc:
             out["warm_error"] = f"{Path(ssd).name}: {type(exc).__name__}: {exc}"
+    out["instantiated"] = pool.instantiated - created
     return out
 
 
@@ -778,9 +801,13 @@ def run_sweep(
     and ok, ``failed``: computed now and failed, ``skipped``: taken from the cache,
     ``rows_ok``/``rows_failed``: in the table), ``wall_s`` (the whole run: cluster start, warm
     workers, points, table and plots), ``compute_s`` (first point submitted to last result in),
-    ``speedup`` (None without ``compare_serial``; with it also ``serial_wall_s``,
-    ``serial_compute_s``, ``speedup_compute`` and ``serial_equal``: every point has the same
-    status and summary, wall times aside, in both runs).
+    ``busy_s`` (the points' own times summed: the work, which more workers share),
+    ``instantiated`` (FMU instances the workers created: 3 per worker and loop, as they are
+    reused from point to point), ``speedup`` (None without ``compare_serial``; with it also
+    ``serial_wall_s``, ``serial_compute_s``, ``serial_busy_s``, ``speedup_compute`` and
+    ``serial_equal``: every point has the same status and summary, wall times aside, in both
+    runs). ``serial_busy_s / busy_s`` above 1 means a point ran faster beside another than
+    alone: a property of the machine, which then lifts ``speedup`` above the worker count.
     """
     say = log or (lambda msg: print(msg, file=sys.stderr))
     _import_driver_modules()
@@ -815,6 +842,7 @@ def run_sweep(
         )
     result["serial_wall_s"] = serial["wall_s"]
     result["serial_compute_s"] = serial["compute_s"]
+    result["serial_busy_s"] = serial["busy_s"]
     result["speedup"] = serial["wall_s"] / result["wall_s"]
     result["speedup_compute"] = (
         serial["compute_s"] / result["compute_s"] if result["compute_s"] else None
@@ -885,6 +913,7 @@ def _sweep_once(
     n_workers = 0
     address = None
     compute_s = None
+    instantiated = 0
     say(f"sweep {spec.name}: {len(points)} points, {skipped} cached, {len(todo)} to run")
     try:
         if todo:
@@ -907,6 +936,7 @@ def _sweep_once(
                     prepare_worker, str(fmu_dir), _systems_of(spec, todo), workers=only
                 )
                 bad = {w: r["error"] for w, r in ready.items() if "error" in r}
+                instantiated = sum(r.get("instantiated", 0) for r in ready.values())
                 if bad:
                     raise FileNotFoundError(
                         f"FMUs not usable on worker(s) {bad}: the workers need the FMU "
@@ -944,6 +974,7 @@ def _sweep_once(
                             "summary": {},
                             "wall_s": None,
                             "worker": None,
+                            "instantiated": None,
                         }
                     fut.release()
                     record = {
@@ -956,6 +987,7 @@ def _sweep_once(
                     }
                     _write_json(cache / f"{p.id}.json", record)
                     records[p.id] = record
+                    instantiated += record.get("instantiated") or 0
                     if record["status"] == "ok":
                         done += 1
                     else:
@@ -990,6 +1022,11 @@ def _sweep_once(
         "wall_s": wall,
         "compute_s": compute_s,
         "points_per_min": (done + failed) / wall * 60.0 if done + failed else None,
+        # the workers' time in points, summed: against compute_s it shows how busy they were
+        "busy_s": sum(records[p.id].get("wall_s") or 0.0 for p in todo if p.id in records),
+        # FMU instances the workers created for this run (warm-up and points): 3 per worker
+        # and loop, however many points, when the instances are reused
+        "instantiated": instantiated,
     }
     return result, records
 
@@ -1222,6 +1259,7 @@ def cli_text(r: Mapping[str, Any]) -> str:
         f"{r['failed']} failed, {r['skipped']} from the cache; {r['wall_s']:.1f} s on "
         f"{r['workers']} worker(s){rate}",
         f"table: {r['table']} ({r['rows_ok']} ok, {r['rows_failed']} failed)",
+        f"FMU instances created by the workers: {r['instantiated']} (reused, reset, across points)",
     ]
     lines += [f"plot: {p}" for p in r["plots"]]
     if r.get("speedup") is not None:

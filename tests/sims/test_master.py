@@ -1,6 +1,7 @@
 """The co-simulation master (sims.master) on the shipped closed loop sims/systems/CdprFcn.ssd:
-routing, the Jacobi/PLC ordering, determinism, the CSV format, and failures (a failing FMU is
-freed and named; bad parameters, step and stop time; a missing FMU).
+routing, the Jacobi/PLC ordering, determinism, the CSV format, failures (a failing FMU is
+freed and named; bad parameters, step and stop time; a missing FMU), and the instance pool
+(reset instances give the runs of fresh ones; failed runs, rebuilt FMUs, failing resets).
 
 Closed-loop runs cost about 1 ms of wall time per simulated ms: they are kept at 0.03-0.1 s.
 """
@@ -15,7 +16,7 @@ import pytest
 
 from cdpr import ipanema_mini
 from fcn_fmu.algorithm import FcnController
-from sims.master import MasterError, Result, read_ssd, simulate, write_csv
+from sims.master import InstancePool, MasterError, Result, read_ssd, simulate, write_csv
 from sims.systems import FCN_LOOP_SSD, LOOP_GAINS
 
 DT = 1e-3
@@ -241,3 +242,85 @@ def test_missing_fmu_tells_to_build(tmp_path: Path) -> None:
     message = str(info.value)
     assert f"FMU Trajectory.fmu of component Trajectory not found in {tmp_path}" in message
     assert "run `cdpr-fcn build` first" in message
+
+
+def test_pooled_runs_are_the_runs_of_fresh_instances(
+    loop: Result, fmu_dir: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    freed = _count_frees(monkeypatch)
+    with InstancePool() as pool:
+        first = simulate(FCN_LOOP_SSD, fmu_dir, 0.1, DT, record=RECORD, pool=pool)
+        other = simulate(
+            FCN_LOOP_SSD,
+            fmu_dir,
+            0.1,
+            DT,
+            record=RECORD,
+            pool=pool,
+            parameters={"Controller.K_p": 0.01, "Plant.mass_error": 0.05},
+        )
+        again = simulate(FCN_LOOP_SSD, fmu_dir, 0.1, DT, record=RECORD, pool=pool)
+        assert (pool.instantiated, pool.reused, pool.discarded, pool.idle()) == (3, 6, 0, 3)
+        assert freed == []
+    assert sorted(freed) == ["Controller", "Plant", "Trajectory"]  # by close()
+    np.testing.assert_array_equal(first.data, loop.data)
+    # the parameters of the run before do not survive the reset
+    assert not np.array_equal(other.data, loop.data)
+    np.testing.assert_array_equal(again.data, loop.data)
+
+
+def test_a_failed_run_leaves_its_instances_reset_for_the_next(loop: Result, fmu_dir: Path) -> None:
+    with InstancePool() as pool:
+        with pytest.raises(MasterError, match="input payload_mass is not finite"):
+            simulate(
+                FCN_LOOP_SSD,
+                fmu_dir,
+                0.05,
+                DT,
+                pool=pool,
+                inputs={"Plant.payload_mass": lambda t: math.nan if t > 0.0195 else 0.0},
+            )
+        with pytest.raises(MasterError, match="gives a true k_c"):
+            simulate(FCN_LOOP_SSD, fmu_dir, 0.01, DT, pool=pool, parameters={"Plant.k_c_rel": -2.0})
+        res = simulate(FCN_LOOP_SSD, fmu_dir, 0.1, DT, record=RECORD, pool=pool)
+        assert (pool.instantiated, pool.discarded) == (3, 0)  # the error state resets
+    np.testing.assert_array_equal(res.data, loop.data)
+
+
+def test_an_instance_whose_reset_fails_is_freed_and_replaced(
+    fmu_dir: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import sims.master
+
+    freed = _count_frees(monkeypatch)
+    original = sims.master.FMU2Slave.reset
+
+    def reset(self) -> None:  # noqa: ANN001
+        if self.instanceName == "Plant":
+            raise RuntimeError("reset refused")
+        original(self)
+
+    monkeypatch.setattr(sims.master.FMU2Slave, "reset", reset)
+    with InstancePool() as pool:
+        simulate(FCN_LOOP_SSD, fmu_dir, 0.005, DT, pool=pool, record=["Plant.f[1]"])
+        assert freed == ["Plant"] and pool.discarded == 1 and pool.idle() == 2
+        simulate(FCN_LOOP_SSD, fmu_dir, 0.005, DT, pool=pool, record=["Plant.f[1]"])
+        assert (pool.instantiated, pool.reused, pool.discarded) == (4, 2, 2)
+
+
+def test_a_rebuilt_fmu_gets_new_instances(
+    fmu_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import os
+    import shutil
+
+    for name in ("Trajectory", "FcnController", "CdprPlant"):
+        shutil.copy(fmu_dir / f"{name}.fmu", tmp_path)
+    freed = _count_frees(monkeypatch)
+    with InstancePool() as pool:
+        simulate(FCN_LOOP_SSD, tmp_path, 0.005, DT, pool=pool, record=["Plant.f[1]"])
+        plant = tmp_path / "CdprPlant.fmu"
+        os.utime(plant, ns=(plant.stat().st_atime_ns, plant.stat().st_mtime_ns + 10**9))
+        res = simulate(FCN_LOOP_SSD, tmp_path, 0.005, DT, pool=pool, record=["Plant.f[1]"])
+        assert freed == ["Plant"] and (pool.instantiated, pool.reused) == (4, 2)
+    assert np.all(np.isfinite(res["Plant.f[1]"]))

@@ -324,6 +324,12 @@ def test_sweep_on_two_workers_records_failures_and_resumes(
     extracted = cluster.run(lambda: len(master._EXTRACTED))
     assert sorted(extracted.values()) == [n_fmus, n_fmus]
 
+    # each worker instantiated the loop's three FMUs once, in its warm-up; every point, the
+    # failed ones too, ran on those instances (reset in between), none needed a new one
+    assert first["instantiated"] == 2 * 3
+    cached = [json.loads(f.read_text()) for f in (out / "points").glob("*.json")]
+    assert [c["instantiated"] for c in cached] == [0, 0, 0, 0]
+
     # a point on a worker gives the numbers of the same run in this process
     ok = next(r for r in rows if r["status"] == "ok" and r["controller"] == "fcn")
     local, _ = disturbance(
