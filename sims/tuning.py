@@ -762,6 +762,18 @@ def _gains_from_ki(R_gc: complex, w_gc: float, K_i: float) -> tuple[float, float
     return R_gc.real, K_i, (R_gc.imag + K_i / w_gc) / w_gc
 
 
+def _feasible_phase_margins(arg_g_deg: float) -> str:
+    """The phase margins in (0, 180) deg for which Eq. 17 gives K_p > 0 at a frequency where
+    arg G = ``arg_g_deg``: phi_m - arg G in (90, 270) deg modulo 360, as text."""
+    lo = (90.0 + arg_g_deg) % 360.0
+    parts = []
+    for start in (lo - 360.0, lo):  # the open interval (start, start + 180), and one turn up
+        a, b = max(start, 0.0), min(start + 180.0, 180.0)
+        if a < b:
+            parts.append(f"({a:.1f}, {b:.1f})")
+    return " or ".join(parts) or "none of (0, 180)"
+
+
 def design_pid(
     model: IdentifiedModel,
     w_gc: float = PAPER["w_gc"],
@@ -807,10 +819,12 @@ def design_pid(
     G_gc = complex(model.G_response(w_gc))
     R_gc = -np.exp(1j * math.radians(phi_m)) / G_gc
     if R_gc.real <= 0.0:
+        arg_gc = math.degrees(np.angle(G_gc))
         raise TuningError(
             f"Eq. 17 gives K_p = Re R(j w_gc) = {R_gc.real:.4g} <= 0 for w_gc = {w_gc} rad/s and "
-            f"phi_m = {phi_m} deg (arg G(j w_gc) = {math.degrees(np.angle(G_gc)):.1f} deg): "
-            "choose a lower w_gc or phi_m"
+            f"phi_m = {phi_m} deg (arg G(j w_gc) = {arg_gc:.1f} deg): K_p > 0 needs "
+            f"cos(phi_m - arg G(j w_gc)) < 0, at this w_gc a phase margin in "
+            f"{_feasible_phase_margins(arg_gc)} deg; or another w_gc"
         )
     notes: list[str] = []
     if K_i is not None:
@@ -1965,9 +1979,11 @@ def cli_run(args: Any, log: Callable[[str], None] | None = None) -> dict[str, An
 #: ``--k-p-step`` takes this K_p): on this plant the mean force settles in ~0.2 s, smoothly.
 DEFAULT_PI_STEP = {"K_p": 0.01, "K_i": 20.0}
 
-#: K_p of the co-simulated step experiment when --k-p-step is not given. Placeholder until the
-#: plant FMU exists: check that the response oscillates (``oscillations`` >= 2).
-DEFAULT_K_P_STEP = 1.0
+#: K_p of the co-simulated step experiment when --k-p-step is not given: on CdprPlant.fmu at
+#: r = 0 the mean force then rings 4 times after the step (Section 3.4 asks for "a few") and
+#: the 3rd-order fit reaches R^2 = 0.99; at K_p = 1 the P-only loop is unstable (R^2 ~ 0). On
+#: another plant check ``oscillations`` >= 2 in the result.
+DEFAULT_K_P_STEP = 0.1
 
 
 def cli_text(res: Mapping[str, Any]) -> str:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 
 import control
@@ -225,9 +226,16 @@ def test_unreachable_phase_crossover_is_an_error(model2):
         design_pid(model2, 17.6, 80.0, w_pc=150.0)
 
 
-def test_infeasible_crossover_is_an_error(model2):
-    with pytest.raises(TuningError, match="K_p = Re R"):
+def test_infeasible_crossover_is_an_error_that_names_the_feasible_phase_margins(model2):
+    with pytest.raises(TuningError, match="K_p = Re R") as info:
         design_pid(model2, 60.0, 80.0)
+    lo, hi = map(float, re.search(r"in \((\S+), (\S+)\) deg", str(info.value)).groups())
+    arg = math.degrees(np.angle(G_independent(model2, 60.0)))
+    assert math.cos(math.radians(0.5 * (lo + hi) - arg)) < 0.0  # the middle is feasible...
+    assert design_pid(model2, 60.0, 0.5 * (lo + hi)).K_p > 0.0  # ...and designs
+    for edge in (lo, hi):  # K_p changes sign at the interval's inner edges
+        if 0.0 < edge < 180.0:
+            assert math.cos(math.radians(edge - arg)) == pytest.approx(0.0, abs=2e-3)
 
 
 def test_tune_result_keys(data2):
