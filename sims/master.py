@@ -239,13 +239,17 @@ class InstancePool:
     allows in every state but after fmi2Fatal and which returns the instance to the state right
     after ``fmi2Instantiate``, so the next run sets its parameters and initializes it like a new
     one (pythonfmu builds a fresh model object in its reset: no state leaks from run to run).
-    An instance whose reset fails is freed and replaced by a new one when next asked for.
+    An instance whose reset fails (after fmi2Fatal) is freed and replaced by a new one when
+    next asked for, and so are the idle instances of an FMU file that changed (size or mtime;
+    note that pythonfmu keeps the slave's Python modules of the first load in ``sys.modules``).
     Without a pool, :func:`simulate` uses a private one that frees every instance at the end.
 
     The pool also keeps the parsed model descriptions and one logger: messages go to the run
     that currently uses the pool. One run at a time (pythonfmu instances share one Python
-    interpreter): a second thread's run waits. :meth:`close` frees the idle instances; the pool
-    is also a context manager.
+    interpreter): a second thread's run waits; a run started from inside a run on the same
+    thread (e.g. from its ``log`` or an input function) gets private instances instead.
+    :meth:`close` frees the idle instances (the pool is also a context manager); a pool dropped
+    without it keeps them until the process ends.
 
     Counters: ``instantiated`` (``fmi2Instantiate`` calls), ``reused`` (instances taken from
     the pool), ``discarded`` (freed because their reset failed).
@@ -260,6 +264,7 @@ class InstancePool:
         self._descriptions: dict[_FmuKey, Any] = {}
         self._sink: Callable[[str, int, str, str], None] | None = None
         self._lock = threading.Lock()
+        self._owner: int | None = None  # the thread whose run holds the lock
         self._callbacks = fmi2_callbacks(self._dispatch)
 
     def _dispatch(self, name: str, status: int, category: str, text: str) -> None:
@@ -271,13 +276,17 @@ class InstancePool:
         """One run: messages go to ``log``; the instances the run appends are given back."""
         taken: list[_Instance] = []
         with self._lock:
-            self._sink = log
+            self._sink, self._owner = log, threading.get_ident()
             try:
                 yield taken
             finally:
                 for inst in taken:
                     self._give_back(inst)
-                self._sink = None
+                self._sink = self._owner = None
+
+    def _busy_here(self) -> bool:
+        """A run of this thread holds the pool (a nested run must not wait for itself)."""
+        return self._owner == threading.get_ident()
 
     def _take(self, name: str, fmu_path: Path) -> _Instance:
         key = _fmu_key(fmu_path)
@@ -327,13 +336,21 @@ class InstancePool:
         """Instances waiting for a run."""
         return sum(len(idle) for _, idle in self._idle.values())
 
-    def close(self) -> None:
-        """Free every idle instance (the pool stays usable: it instantiates anew)."""
-        with self._lock:
+    def close(self, wait: bool = True) -> None:
+        """Free every idle instance (the pool stays usable: it instantiates anew).
+
+        wait: False gives up at once if a run holds the pool (at process exit: a point still
+        running in a daemon thread must not hold up the exit; the OS reclaims its memory).
+        """
+        if not self._lock.acquire(blocking=wait):
+            return
+        try:
             for _, idle in self._idle.values():
                 for inst in idle:
                     self._free(inst)
             self._idle.clear()
+        finally:
+            self._lock.release()
 
     def __enter__(self) -> InstancePool:
         return self
@@ -414,7 +431,8 @@ def simulate(
         detail = f": {logged}" if logged else ""
         return MasterError(f"component {comp} failed in {what}{at} ({exc}){detail}")
 
-    pool = pool if pool is not None else InstancePool(keep=False)
+    if pool is None or pool._busy_here():
+        pool = InstancePool(keep=False)
     with pool._session(logger) as taken:
         for comp in spec.components:
             fmu_path = fmu_dir / comp.source

@@ -15,8 +15,9 @@ the process lifetime. A worker process lives for the whole sweep and keeps one
 :func:`prepare_worker` extracts the FMUs and runs the loop for one step, which instantiates its
 three FMUs and loads the models' Python code; every later point takes those instances, and
 gives them back reset (``fmi2Reset``) when it ends, failed or not. So a worker instantiates each
-FMU once per sweep, not once per point (a point's record says how many it had to create:
-``instantiated``, 0 normally; only an instance whose reset fails is replaced). The longest points
+component's FMU once for its lifetime, not once per point (a point's record says how many it had
+to create: ``instantiated``, 0 normally; an instance is replaced only when its reset fails or its
+FMU file changed). The longest points
 (by simulated steps, :func:`estimated_steps`) are started first. Workers get the FMU directory's
 path and never build FMUs (the command line builds them once, before the cluster starts, if
 they are missing). pythonfmu FMUs run their model in the host's Python interpreter and are not
@@ -543,7 +544,7 @@ def worker_pool() -> InstancePool:
             from sims.master import InstancePool
 
             _POOL = InstancePool()
-            atexit.register(_POOL.close)
+            atexit.register(_POOL.close, wait=False)
         return _POOL
 
 
@@ -802,12 +803,13 @@ def run_sweep(
     ``rows_ok``/``rows_failed``: in the table), ``wall_s`` (the whole run: cluster start, warm
     workers, points, table and plots), ``compute_s`` (first point submitted to last result in),
     ``busy_s`` (the points' own times summed: the work, which more workers share),
-    ``instantiated`` (FMU instances the workers created: 3 per worker and loop, as they are
-    reused from point to point), ``speedup`` (None without ``compare_serial``; with it also
-    ``serial_wall_s``, ``serial_compute_s``, ``serial_busy_s``, ``speedup_compute`` and
-    ``serial_equal``: every point has the same status and summary, wall times aside, in both
-    runs). ``serial_busy_s / busy_s`` above 1 means a point ran faster beside another than
-    alone: a property of the machine, which then lifts ``speedup`` above the worker count.
+    ``instantiated`` (FMU instances the workers created for this run: 3 per worker for the FCN
+    loop, as they are reused from point to point), ``speedup`` (None without
+    ``compare_serial``; with it also ``serial_wall_s``, ``serial_compute_s``, ``serial_busy_s``,
+    ``speedup_compute`` and ``serial_equal``: every point has the same status and summary, wall
+    times aside, in both runs). ``serial_busy_s / busy_s`` above 1 means a point ran faster
+    beside another than alone: a property of the machine, which then lifts ``speedup`` above
+    the worker count.
     """
     say = log or (lambda msg: print(msg, file=sys.stderr))
     _import_driver_modules()
@@ -1025,7 +1027,8 @@ def _sweep_once(
         # the workers' time in points, summed: against compute_s it shows how busy they were
         "busy_s": sum(records[p.id].get("wall_s") or 0.0 for p in todo if p.id in records),
         # FMU instances the workers created for this run (warm-up and points): 3 per worker
-        # and loop, however many points, when the instances are reused
+        # for the FCN loop (4 with MPC points, which share Trajectory and Plant), however many
+        # points; 0 on workers that kept theirs from an earlier sweep
         "instantiated": instantiated,
     }
     return result, records

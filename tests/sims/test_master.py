@@ -324,3 +324,74 @@ def test_a_rebuilt_fmu_gets_new_instances(
         res = simulate(FCN_LOOP_SSD, tmp_path, 0.005, DT, pool=pool, record=["Plant.f[1]"])
         assert freed == ["Plant"] and (pool.instantiated, pool.reused) == (4, 2)
     assert np.all(np.isfinite(res["Plant.f[1]"]))
+
+
+def test_a_run_started_inside_a_pooled_run_gets_private_instances(
+    loop: Result, fmu_dir: Path
+) -> None:
+    """E.g. from the log callback: it must neither wait for the pool its own thread holds nor
+    take the outer run's messages."""
+    import threading
+
+    pool = InstancePool()
+    nested: list[Result] = []
+    outer_messages: list[str] = []
+
+    def log(text: str) -> None:
+        outer_messages.append(text)
+        if not nested:
+            nested.append(simulate(FCN_LOOP_SSD, fmu_dir, 0.1, DT, record=RECORD, pool=pool))
+
+    def outer() -> None:
+        with pytest.raises(MasterError, match="gives a true k_c"):
+            simulate(
+                FCN_LOOP_SSD,
+                fmu_dir,
+                0.01,
+                DT,
+                pool=pool,
+                log=log,
+                parameters={"Plant.k_c_rel": -2.0},
+            )
+
+    thread = threading.Thread(target=outer)
+    thread.start()
+    thread.join(timeout=120)
+    assert not thread.is_alive(), "the nested run waited for the pool its thread holds"
+    np.testing.assert_array_equal(nested[0].data, loop.data)
+    assert pool.instantiated == 3 and pool.idle() == 3  # the nested run's were private
+    assert any("gives a true k_c" in m for m in outer_messages)
+    pool.close()
+
+
+def test_an_instance_dead_after_fmi2fatal_is_replaced(
+    loop: Result, fmu_dir: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A Python exception escaping a getter (outside the glue's guard) is fmi2Fatal: the shim
+    marks the instance dead and refuses its reset; the pool frees it, the next run gets a new
+    one and the numbers of fresh instances."""
+    import sys
+
+    with InstancePool() as pool:
+        simulate(FCN_LOOP_SSD, fmu_dir, 0.005, DT, pool=pool, record=["Plant.f[1]"])
+        slaves = {
+            m.CdprPlant for n, m in list(sys.modules.items()) if n.endswith("plant_fmu.slave")
+        }
+        calls = {"n": 0}
+        for cls in slaves:
+            original = cls.get_real
+
+            def get_real(self, vrs, _original=original):  # noqa: ANN001, ANN202
+                calls["n"] += 1
+                if calls["n"] == 5:
+                    raise RuntimeError("getter failed")
+                return _original(self, vrs)
+
+            monkeypatch.setattr(cls, "get_real", get_real)
+        with pytest.raises(MasterError, match="component Plant failed"):
+            simulate(FCN_LOOP_SSD, fmu_dir, 0.02, DT, pool=pool, record=["Plant.f[1]"])
+        monkeypatch.undo()
+        assert pool.discarded == 1 and pool.idle() == 2
+        res = simulate(FCN_LOOP_SSD, fmu_dir, 0.1, DT, record=RECORD, pool=pool)
+        assert (pool.instantiated, pool.discarded) == (4, 1)
+    np.testing.assert_array_equal(res.data, loop.data)

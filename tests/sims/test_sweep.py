@@ -296,7 +296,7 @@ def cluster() -> Iterator[Any]:
 def test_sweep_on_two_workers_records_failures_and_resumes(
     cluster: Any, built_fmus: dict[str, Path], tmp_path: Path
 ) -> None:
-    from sims import master
+    from sims import master, sweep
     from sims.scenarios import Settings, disturbance
 
     fmu_dir = _fmu_dir(built_fmus)
@@ -324,11 +324,14 @@ def test_sweep_on_two_workers_records_failures_and_resumes(
     extracted = cluster.run(lambda: len(master._EXTRACTED))
     assert sorted(extracted.values()) == [n_fmus, n_fmus]
 
-    # each worker instantiated the loop's three FMUs once, in its warm-up; every point, the
-    # failed ones too, ran on those instances (reset in between), none needed a new one
-    assert first["instantiated"] == 2 * 3
+    # each worker instantiated the loop's three FMUs once, in its warm-up (or in an earlier
+    # sweep on this cluster); every point, the failed ones too, ran on those instances (reset
+    # in between), none needed a new one
+    assert first["instantiated"] in (0, 2 * 3)
     cached = [json.loads(f.read_text()) for f in (out / "points").glob("*.json")]
     assert [c["instantiated"] for c in cached] == [0, 0, 0, 0]
+    pools = cluster.run(lambda: (sweep.worker_pool().instantiated, sweep.worker_pool().idle()))
+    assert sorted(pools.values()) == [(3, 3), (3, 3)]
 
     # a point on a worker gives the numbers of the same run in this process
     ok = next(r for r in rows if r["status"] == "ok" and r["controller"] == "fcn")
