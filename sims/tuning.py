@@ -81,6 +81,7 @@ import csv
 import functools
 import math
 import tempfile
+import textwrap
 import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -1826,9 +1827,21 @@ def plot_tuning(result: Mapping[str, Any], data: StepData, path: str | Path) -> 
     fig, (ax0, ax1, ax2) = plt.subplots(
         3, 1, figsize=(7.5, 9.0), gridspec_kw={"height_ratios": [1.2, 1, 1]}
     )
+    fit = model.simulate(d.time, d.f_ref)
     ax0.plot(d.time, d.f_mean, ".", ms=2, color="0.4", label="mean force (data)")
-    ax0.plot(d.time, model.simulate(d.time, d.f_ref), "C0", lw=1.5, label="fit M(s)")
+    ax0.plot(d.time, fit, "C0", lw=1.5, label="fit M(s)")
     ax0.plot(d.time, d.f_ref, "C1--", lw=1, label="f_ref")
+    # the ringing after the step lasts tens of ms: a zoom, or the fit's shape is invisible
+    jumps = np.flatnonzero(np.diff(d.f_ref))
+    if jumps.size:
+        t0 = d.time[jumps[0] + 1]
+        near = (d.time >= t0 - 0.01) & (d.time <= t0 + 0.08)
+        inset = ax0.inset_axes([0.55, 0.12, 0.42, 0.5])
+        inset.plot(d.time[near], d.f_mean[near], ".", ms=3, color="0.4")
+        inset.plot(d.time[near], fit[near], "C0", lw=1.2)
+        inset.tick_params(labelsize=6)
+        inset.set_title("zoom on the step", fontsize=7)
+        inset.grid(True, alpha=0.3)
     if isinstance(model, PiIdentifiedModel):
         title = f"step experiment, {model.describe()}"
     else:
@@ -1839,7 +1852,8 @@ def plot_tuning(result: Mapping[str, Any], data: StepData, path: str | Path) -> 
             f"w = {model.w:.3g} rad/s, zeta = {model.zeta:.3g}{delay}{extra}, "
             f"R^2 = {model.fit_r2:.4f}"
         )
-    ax0.set_title(title, fontsize=8)
+    # two lines: one line of the model's parameters is wider than the figure
+    ax0.set_title(textwrap.fill(title, 95), fontsize=8)
     ax0.set_xlabel("time (s)")
     ax0.set_ylabel("force (N)")
     ax0.legend(fontsize=8)
