@@ -44,6 +44,11 @@ So this class:
   outside the guarded callbacks (getters, ``get_internal_state``, FMU state serialization) still
   escape to pythonfmu, which then releases the instance's Python objects: the shim reports
   ``fmi2Error`` and accepts only ``fmi2FreeInstance`` for that instance afterwards;
+* calls :meth:`release` when the host frees or resets the instance: the shim writes
+  :data:`RELEASE_REQUEST` (-1) into ``_error_code`` before forwarding ``fmi2FreeInstance`` and
+  ``fmi2Reset``. pythonfmu drops its reference to the Python object then, but that object is in
+  reference cycles (pythonfmu's variable getters are closures over it), so ``__del__`` would run
+  only at the next cyclic garbage collection, and a socket or file would stay open until then;
 * checks all Real inputs for NaN/inf before each step;
 * registers scalar and vector variables (``x[1]``..``x[n]``, FMI2 structured names) bound to
   attributes, with units, descriptions and legal causality/variability/initial;
@@ -75,6 +80,7 @@ __all__ = [
     "ERROR_CODE_OK",
     "ERROR_CODE_STEP_REJECTED",
     "ERROR_CODE_VARIABLE",
+    "RELEASE_REQUEST",
     "FmuSlave",
     "SampleTimeError",
     "StepRejected",
@@ -86,6 +92,7 @@ ERROR_CODE_VARIABLE = "_error_code"
 ERROR_CODE_OK = 0
 ERROR_CODE_ERROR = 1  # sticky error state: the shim returns fmi2Error
 ERROR_CODE_STEP_REJECTED = 2  # the last step was rejected: the shim returns fmi2Discard
+RELEASE_REQUEST = -1  # written by the shim before fmi2FreeInstance/fmi2Reset: call release()
 
 Scalar = float | int | bool | str
 
@@ -180,7 +187,9 @@ class FmuSlave(Fmi2Slave):
         self.step_rejected = False  # the last do_step raised StepRejected
         self._real_inputs: list[tuple[str, Callable[[], Any]]] = []
         self._real_access: tuple[dict, dict] | None = None
+        self._released = False
         # Registered first, so it has value reference 0; the build records it for the shim anyway.
+        self._error_code_vr = len(self.vars)
         self.register_variable(
             Integer(
                 ERROR_CODE_VARIABLE,
@@ -188,7 +197,8 @@ class FmuSlave(Fmi2Slave):
                 variability=Fmi2Variability.discrete,
                 initial=Fmi2Initial.calculated,
                 description="FMI shim status: 0 ok, 1 error (fmi2Error), 2 step rejected "
-                "(fmi2Discard, a smaller step may succeed); read-only",
+                "(fmi2Discard, a smaller step may succeed); read-only for hosts (the shim writes "
+                "-1 before freeing or resetting: release resources)",
                 getter=lambda: self.error_code,
             )
         )
@@ -215,6 +225,12 @@ class FmuSlave(Fmi2Slave):
 
     def set_internal_state(self, state: Any) -> None:
         """Restore what :meth:`get_internal_state` returned (a private deep copy of it)."""
+
+    def release(self) -> None:
+        """The host frees or resets this instance (through the FMI shim): close what Python's
+        reference counting would not close in time (sockets, files, threads). Called also in the
+        error state, at most once per instance; exceptions are ignored (nothing could report
+        them: the instance is going away)."""
 
     # --- variable registration --------------------------------------------------------------
 
@@ -560,7 +576,17 @@ class FmuSlave(Fmi2Slave):
             self._guarded("fmi2SetReal", super().set_real, vrs, values)
 
     def set_integer(self, vrs: list[int], values: list[int]) -> None:
-        """pythonfmu's setter under the error guard (an exception here would be fatal)."""
+        """pythonfmu's setter under the error guard (an exception here would be fatal); the
+        shim's release request (:data:`RELEASE_REQUEST` into ``_error_code``) calls
+        :meth:`release`, in any state."""
+        if len(vrs) == 1 and values[0] == RELEASE_REQUEST and vrs[0] == self._error_code_vr:
+            if not self._released:
+                self._released = True
+                try:
+                    self.release()
+                except Exception:  # the instance is being freed: nobody to tell
+                    pass
+            return
         self._guarded("fmi2SetInteger", super().set_integer, vrs, values)
 
     def set_boolean(self, vrs: list[int], values: list[bool]) -> None:

@@ -36,6 +36,12 @@
  *      calls the exported finalizePythonInterpreter from its own atexit handler, which runs
  *      before those exit handlers, so both later see an empty pointer. The shim pins itself
  *      (RTLD_NODELETE) so that the handler runs at exit only, never at dlclose.
+ *   5. asks the slave to release what it holds outside Python's memory (sockets, files) before
+ *      forwarding fmi2FreeInstance and fmi2Reset: it sets `_error_code` to -1 (the glue's
+ *      release request) through the original fmi2SetInteger. pythonfmu then drops its Python
+ *      object, which is part of reference cycles (its variables' getters are closures over it),
+ *      so its __del__ would run only at Python's next cyclic garbage collection: a socket FMU's
+ *      connection would stay open, and its peer busy, long after the host freed it.
  *
  * Configuration: resources/cdpr_fcn_shim.cfg, "key=value" lines written by install_shim:
  *   original=<id>_pythonfmu.so   error_code_vr=<value reference>
@@ -339,6 +345,13 @@ static fmi2Status mapped(Shim *s, fmi2Status status, int check) {
     return status;
 }
 
+/* The glue's release request (point 5 above); a dead instance has no Python objects left. */
+static void release(Shim *s) {
+    fmi2Integer request = -1;
+    if (!has_error_vr || s->dead) return;
+    (void)orig.fmi2SetInteger(s->inner, &error_vr, 1, &request);
+}
+
 /* The answer to any call on a dead instance. */
 static fmi2Status refused(Shim *s, const char *function) {
     char message[256];
@@ -390,7 +403,10 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType,
 EXPORT void fmi2FreeInstance(fmi2Component c) {
     if (c == NULL) return;
     /* A dead instance is leaked on purpose: pythonfmu would release its objects a second time. */
-    if (!SHIM(c)->dead) orig.fmi2FreeInstance(INNER(c));
+    if (!SHIM(c)->dead) {
+        release(SHIM(c));
+        orig.fmi2FreeInstance(INNER(c));
+    }
     free(SHIM(c)->name);
     free(c);
 }
@@ -431,7 +447,12 @@ EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolea
 
 ONE_ARG_CHECKED(fmi2EnterInitializationMode)
 ONE_ARG_CHECKED(fmi2ExitInitializationMode)
-ONE_ARG_CHECKED(fmi2Reset) /* a new Python instance: code 0 unless its constructor failed */
+/* A new Python instance: code 0 unless its constructor failed. The old one releases first. */
+EXPORT fmi2Status fmi2Reset(fmi2Component c) {
+    REFUSE_IF_DEAD(c, fmi2Reset);
+    release(SHIM(c));
+    return mapped(SHIM(c), orig.fmi2Reset(INNER(c)), 1);
+}
 ONE_ARG_PLAIN(fmi2Terminate)
 ONE_ARG_PLAIN(fmi2CancelStep)
 

@@ -14,7 +14,8 @@ connects, sends HELLO with them and takes the peer's initial outputs from WELCOM
 ``timeout_ms`` and fails otherwise; real-time mode paces the steps to the wall clock and holds
 the last outputs on a missed deadline, failing after ``max_misses`` consecutive misses.
 ``fmi2Terminate`` sends BYE. Any failure is logged with status error and fails the step
-(fmi2Discard, see ``fmu_common``); the socket is closed when the instance is freed.
+(fmi2Discard, see ``fmu_common``); the socket is closed when the instance is freed or reset
+(:meth:`SocketSlave.release`, called by the FMI shim; without it, at garbage collection).
 
 This module is bundled into FMUs: it imports only the standard library, pythonfmu, fmu_common
 and its sibling ``protocol`` (relative import, so it works as ``sims.hil`` and as the bundled
@@ -397,7 +398,13 @@ class SocketSlave(FmuSlave):
             except OSError:
                 pass
 
-    def __del__(self) -> None:
+    def release(self) -> None:
+        """Freed or reset by the host (through the FMI shim): close the connection now, so that
+        the peer's session ends (and it accepts the next system) without waiting for Python's
+        garbage collection of this object; see :meth:`fmu_common.FmuSlave.release`."""
+        self._close()
+
+    def __del__(self) -> None:  # without the shim (win64): at garbage collection
         if getattr(self, "_sock", None) is not None:
             self._close()
 
