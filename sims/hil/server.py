@@ -52,7 +52,9 @@ __all__ = ["HilServer", "serve"]
 LOG = logging.getLogger("sims.hil.server")
 HELLO_TIMEOUT_S = 10.0  # a connection must send HELLO within this time
 IDLE_TIMEOUT_S = 300.0  # and then a frame at least this often
-BUSY_GRACE_S = 0.5  # a new connection waits this long for the previous session to end
+# A new connection waits this long for the previous session to end: after its client closed, the
+# session still frees its model, which takes longer on a loaded machine.
+BUSY_GRACE_S = 2.0
 
 
 class _Refused(Exception):
