@@ -28,6 +28,10 @@ libpython: it needs the Py* symbols already in the process, which a C host does 
   The shim returns ``fmi2Error`` for that call, refuses every later call on the instance with
   ``fmi2Error`` (logged) without forwarding it, and ``fmi2FreeInstance`` frees only the shim's
   part: the broken pythonfmu instance is leaked, the process and the other instances go on.
+* Release before ``fmi2FreeInstance`` and ``fmi2Reset``: the shim writes -1 into ``_error_code``
+  (:data:`fmu_common.slave.RELEASE_REQUEST`), on which the glue calls the slave's ``release()``
+  (a socket FMU closes its connection). pythonfmu's Python object is in reference cycles, so
+  without this it would close only at Python's next cyclic garbage collection.
 * pythonfmu 0.7.0 also double-frees its interpreter state at process exit (an abort in C hosts);
   the shim releases that state from an ``atexit`` handler first (see the C file).
 * libpython for non-Python hosts: see "C hosts" below.
