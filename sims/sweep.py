@@ -13,17 +13,17 @@ which unzips each FMU once per process (``sims.master._extracted``) and keeps th
 the process lifetime. A worker process lives for the whole sweep and keeps one
 :class:`~sims.master.InstancePool` (:func:`worker_pool`): when the sweep starts,
 :func:`prepare_worker` extracts the FMUs and runs the loop for one step, which instantiates its
-three FMUs and loads the models' Python code; every later point takes those instances, and
-gives them back reset (``fmi2Reset``) when it ends, failed or not. So a worker instantiates each
+three FMUs and loads the models' Python code; every later point takes those instances, and gives
+them back reset (``fmi2Reset``) when it ends, failed or not. So a worker instantiates each
 component's FMU once for its lifetime, not once per point (a point's record says how many it had
-to create: ``instantiated``, 0 normally; an instance is replaced only when its reset fails or its
-FMU file changed). The longest points
-(by simulated steps, :func:`estimated_steps`) are started first. Workers get the FMU directory's
-path and never build FMUs (the command line builds them once, before the cluster starts, if
-they are missing). pythonfmu FMUs run their model in the host's Python interpreter and are not
-safe to run as several instances at once in one process, so the local cluster has one thread
-per worker process, and the pool runs one simulation at a time in a worker that has more
-threads (an existing cluster started without ``--nthreads 1``).
+to create: ``instantiated``, 0 normally; an instance is replaced only when its reset fails or
+its FMU file changed). The longest points (by simulated steps, :func:`estimated_steps`) are
+started first. Workers get the FMU directory's path and never build FMUs (the command line
+builds them once, before the cluster starts, if they are missing). pythonfmu FMUs run their
+model in the host's Python interpreter and are not safe to run as several instances at once in
+one process, so the local cluster has one thread per worker process, and the pool runs one
+simulation at a time in a worker that has more threads (an existing cluster started without
+``--nthreads 1``).
 
 ``--quick`` (:func:`quick_spec`): the first value of each grid axis except ``controller``, the
 first two random samples, durations capped (``QUICK``); ids of their own. ``compare_serial``
