@@ -85,6 +85,7 @@ __all__ = [
     "point_id",
     "run_point",
     "prepare_worker",
+    "worker_pool",
     "run_sweep",
     "write_table",
     "plot_sweep",
