@@ -200,8 +200,7 @@ class _Instance:
             instanceName=name,
         )
         self.instantiated = False
-        # where an InstancePool keeps it: (name, FMU path) and the FMU file it came from
-        self.slot: tuple[str, str] = (name, "")
+        # the FMU file it came from (an InstancePool keeps it under (name, path))
         self.key: _FmuKey | None = None
 
     def variable(self, name: str) -> Any:
@@ -306,7 +305,7 @@ class InstancePool:
         # pythonfmu forwards log messages (errors included) only with logging on
         inst.slave.instantiate(callbacks=self._callbacks, loggingOn=True)
         inst.instantiated = True
-        inst.slot, inst.key = slot, key
+        inst.key = key
         self.instantiated += 1
         return inst
 
@@ -319,7 +318,7 @@ class InstancePool:
             except Exception:  # e.g. dead after fmi2Fatal: only freeing is left
                 self.discarded += 1
             else:
-                held_key, idle = self._idle[inst.slot]
+                held_key, idle = self._idle[(inst.name, inst.key[0])]
                 if held_key == inst.key:  # else the FMU was rebuilt while this one ran
                     idle.append(inst)
                     return
