@@ -242,6 +242,12 @@ class Driven:
     vr: dict[str, int]
     types: dict[str, str]
     messages: list[tuple[int, str]] = field(default_factory=list)
+    freed: bool = False
+
+    def free(self) -> None:
+        """fmi2FreeInstance now (the fixture's teardown then leaves it alone)."""
+        self.fmu.freeInstance()
+        self.freed = True
 
     def set(self, **values: Any) -> None:
         """Set variables of any type by name."""
@@ -302,7 +308,8 @@ class Driven:
 
 @pytest.fixture
 def drive(tmp_path: Path) -> Iterator[Callable[..., Driven]]:
-    """Factory ``drive(fmu_path)`` -> an instantiated FMU; freed at teardown (must not crash)."""
+    """Factory ``drive(fmu_path)`` -> an instantiated FMU; freed at teardown (must not crash)
+    unless the test freed it (``Driven.free``)."""
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
 
@@ -334,7 +341,8 @@ def drive(tmp_path: Path) -> Iterator[Callable[..., Driven]]:
 
     yield factory
     for d in reversed(opened):
-        d.fmu.freeInstance()
+        if not d.freed:
+            d.fmu.freeInstance()
 
 
 def wait_until(predicate: Callable[[], bool], timeout: float = 10.0) -> bool:

@@ -122,46 +122,29 @@ def test_socket_component_reuses_an_identical_build(hil_fmus, tmp_path):
     assert params == {"host": "127.0.0.1", "port": 9}
 
 
-@pytest.mark.parametrize("end", ["freeInstance", "reset"])
+@pytest.mark.parametrize("end", ["free", "reset"])
 def test_a_socket_fmu_freed_or_reset_without_terminate_lets_its_peer_go_at_once(
-    hil_fmus, hil_server, end
+    hil_fmus, hil_server, drive, end
 ):
     """The FMI shim asks the slave to close its connection before fmi2FreeInstance and
     fmi2Reset, so the peer takes the next system at once: it does not wait for Python's cyclic
     garbage collection of the dropped slave object (switched off here to make sure)."""
     import gc
 
-    from fmpy import extract, read_model_description
-    from fmpy.fmi2 import FMU2Slave
-
-    from sims.master import fmi2_callbacks
-
     server = hil_server(hil_fmus["HilProbe"])
     path = hil_fmus["HilProbeSocket"]
-    md = read_model_description(str(path))
-    port_vr = next(v.valueReference for v in md.modelVariables if v.name == "port")
-    messages: list[str] = []
-    callbacks = fmi2_callbacks(lambda _n, _s, _c, text: messages.append(text))
-    fmu = FMU2Slave(
-        guid=md.guid,
-        unzipDirectory=extract(str(path)),
-        modelIdentifier=md.coSimulation.modelIdentifier,
-        instanceName="first",
-    )
-    fmu.instantiate(callbacks=callbacks, loggingOn=True)
+    probe = drive(path, name="first")
     spec = SystemSpec("P", [ComponentSpec("Rig", "HilProbeSocket.fmu")], [])
     gc.disable()
     try:
-        fmu.setupExperiment(startTime=0.0)
-        fmu.setInteger([port_vr], [server.port])
-        fmu.enterInitializationMode()
-        fmu.exitInitializationMode()  # connected: the peer serves this system now
-        fmu.doStep(0.0, 0.01)
-        getattr(fmu, end)()  # no fmi2Terminate, no BYE
+        assert probe.init(port=server.port)  # connected: the peer serves this system now
+        assert probe.step_ok(0.0, 0.01)
+        if end == "free":  # no fmi2Terminate, no BYE
+            probe.free()
+        else:
+            probe.fmu.reset()
         result = simulate(spec, path.parent, 0.02, 0.01, parameters={"Rig.port": server.port})
     finally:
         gc.enable()
-        if end == "reset":
-            fmu.freeInstance()
     assert result["Rig.y"][-1] == pytest.approx(0.7)
-    assert not any("BUSY" in m for m in messages)
+    assert not any("BUSY" in m for _, m in probe.messages)
