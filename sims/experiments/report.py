@@ -24,6 +24,7 @@ from sims.experiments.figures import plot_figure6, plot_figure7, plot_figure8
 from sims.experiments.scenarios import (
     CONTROLLER_FMUS,
     NOMINAL,
+    PAYLOAD_MASS,
     PAYLOAD_RAMP_S,
     SETTLE_FRACTION,
     SPEEDS,
@@ -34,6 +35,7 @@ from sims.experiments.scenarios import (
     trajectory,
 )
 from sims.experiments.scenarios import DISTURBANCE_POSITIONS as POSITIONS
+from sims.experiments.stationary import stationary_section
 
 __all__ = [
     "PAPER_TABLE2",
@@ -483,12 +485,19 @@ def _table2_section(
             )
             if not settled
             else f"a stationary state (|α| settled); the force correction's gain there is "
-            f"{gain:.1f}. Its mean force is where Eq. 13 balances this plant's forces, set "
-            f"by the model errors; IK's {key} here differs from the paper's by "
-            f"{ik_dev:+.2f}, a state the preset was not fitted to."
+            f"{gain:.1f}. Its mean force is that of FCN's stationary state (below), which the "
+            "geometry and the wrench set, not the model errors (IK's "
+            f"{key} here differs from the paper's by {ik_dev:+.2f})."
         )
         lines.append(why)
     lines.append("")
+    lines += stationary_section(
+        NOMINAL,
+        PAYLOAD_MASS,
+        {pos: table2[(pos, "fcn")] for pos in POSITIONS if (pos, "fcn") in table2},
+        {pos: PAPER_TABLE2[(pos, "fcn")][:4] for pos in POSITIONS},
+        TABLE2_TOL,
+    )
     # settling
     lines += [
         f"|α| settling (`alpha_settle_s`): from the start of the load transfer until |α| stays "

@@ -15,7 +15,10 @@ from sims.experiments.report import (
     eq13_nullspace_gain,
     write_report,
 )
-from sims.experiments.scenarios import Settings
+from sims.experiments.scenarios import NOMINAL, Settings
+
+# the drives' torque limit as a cable force (robot file: winch.torque_limit / winch.radius), N
+F_TORQUE = NOMINAL.torque_limit / NOMINAL.winch_radius
 
 F_WITHIN = [17.0, 18.0, 17.5, 17.2, 16.9, 18.1, 17.4, 17.9]  # all within [10, 25] N
 
@@ -129,13 +132,13 @@ def test_settling_verdict_and_the_load_transfer_study(tmp_path: Path) -> None:
 def test_fitted_and_clipped_cells_are_marked(tmp_path: Path) -> None:
     t2 = _table2(fcn_better=True)
     t2[("r1", "ik")]["f_cables_w"] = [16.6, 12.4, 19.5, 31.2, 4.6, 0.0, 8.0, 11.7]
-    t2[("r2", "ik")]["f_cables_w"] = [39.4, 25.0, 23.7, 40.0, 26.5, 15.3, 15.9, 25.7]
+    t2[("r2", "ik")]["f_cables_w"] = [39.4, 25.0, 23.7, F_TORQUE, 26.5, 15.3, 15.9, 25.7]
     text = _report(tmp_path, t2)
     assert (
         "| r1 | IK | 15.00 *fitted* | 20.00 | 1.00 *fitted* | 1.00 *clipped: slack cable 6* |"
         in text
     )
-    assert "*clipped: cable 4 at the 40 N torque limit*" in text
+    assert f"*clipped: cable 4 at the {F_TORQUE:g} N torque limit*" in text
     assert text.count("*fitted* |") == 6  # IK f_mean and p at r0, r1, r2, nothing else
 
 
@@ -143,11 +146,11 @@ def test_pose_check_names_the_state_that_is_off(tmp_path: Path) -> None:
     t2 = _table2(fcn_better=True)
     t2[("r2", "ik")]["r_w_mm"] = [180.0, 0.0, -0.35]
     t2[("r2", "fcn")]["r_w_mm"] = [180.0, 0.0, -0.2]
-    t2[("r2", "ik")]["f_cables_w"] = [39.4, 25.0, 23.7, 40.0, 26.5, 15.3, 15.9, 25.7]
+    t2[("r2", "ik")]["f_cables_w"] = [39.4, 25.0, 23.7, F_TORQUE, 26.5, 15.3, 15.9, 25.7]
     text = _report(tmp_path, t2)
     assert (
         "5 of 6 states within 0.05 mm; where not, the IK state is the one off: r2 with the "
-        "weight on: IK cable 4 at the 40 N torque limit" in text
+        f"weight on: IK cable 4 at the {F_TORQUE:g} N torque limit" in text
     )
 
 
@@ -176,7 +179,7 @@ def test_workspace_section(tmp_path: Path) -> None:
 def test_limits_hit() -> None:
     assert _limits_hit(F_WITHIN) is None
     assert _limits_hit([0.0, *F_WITHIN[1:]]) == "slack cable 1"
-    assert _limits_hit([*F_WITHIN[:7], 40.0]) == "cable 8 at the 40 N torque limit"
+    assert _limits_hit([*F_WITHIN[:7], F_TORQUE]) == f"cable 8 at the {F_TORQUE:g} N torque limit"
 
 
 def test_eq13_nullspace_gain_is_one_within_the_limits_and_grows_with_p() -> None:
