@@ -445,13 +445,14 @@ def w_factor_kernel(
     G: tuple,
     fd: np.ndarray,
     sat: np.ndarray,
+    taut: np.ndarray,
     W: tuple,
 ) -> None:
     """The elimination data of (I - a W) for the structured W (module docstring of
-    :mod:`plant_fmu.model`) at the geometry G and the forces fd, into W = (C, S, piv, M0): C
-    (10, m) per cable invW, gW, rho, Keff, beta's theta and z coefficients, Q, k_c / L0,
-    c_theta, zc; S (6, 6) the LU factors of S = M0 + a A^T Keff A with the row swaps piv (6);
-    M0 = T Mb T^T the mass matrix in K0."""
+    :mod:`plant_fmu.model`) at the geometry G and the forces fd, with the cables ``taut`` (bool,
+    m) stiff and the others slack, into W = (C, S, piv, M0): C (10, m) per cable invW, gW, rho,
+    Keff, beta's theta and z coefficients, Q, k_c / L0, c_theta, zc; S (6, 6) the LU factors of
+    S = M0 + a A^T Keff A with the row swaps piv (6); M0 = T Mb T^T the mass matrix in K0."""
     R, AT, l = G[0], G[1], G[2]
     C, S, piv, M0 = W
     m = l.shape[0]
@@ -459,7 +460,7 @@ def w_factor_kernel(
     kp, kv, ki = par[_KP], par[_KV], par[_KI]
     kk = kv * kp + par[_KTH]
     for i in range(m):
-        L0, fraw, er = fd[2, i], fd[1, i], fd[3, i]
+        L0, er = fd[2, i], fd[3, i]
         inv = 1.0 / L0
         kL = k * inv
         eL = eta * inv
@@ -478,7 +479,7 @@ def w_factor_kernel(
         invW = 1.0 / (1.0 + a * (nu + D) / Jw)
         gW = (a * rw / Jw) * invW
         Q = a * cth + eL * rw
-        rho = 1.0 / (1.0 + Q * gW) if fraw > -par[_SLACK] else 0.0
+        rho = 1.0 / (1.0 + Q * gW) if taut[i] else 0.0
         aJi = (a / Jw) * invW
         C[0, i], C[1, i], C[2, i], C[3, i] = invW, gW, rho, rho * (a * kL + eL)
         C[4, i], C[5, i], C[6, i], C[7, i] = aJi * c1, aJi * c2, Q, kL
@@ -794,6 +795,18 @@ def _check_state(par: np.ndarray, y: np.ndarray, fd: np.ndarray, ik: int, info: 
 
 
 @njit
+def _grow_taut(fd: np.ndarray, taut: np.ndarray, slack: float) -> bool:
+    """Mark the cables whose unclipped force fd[1] exceeds ``slack`` (N) taut; returns whether
+    any was not yet."""
+    grew = False
+    for i in range(fd.shape[1]):
+        if not taut[i] and fd[1, i] > slack:
+            taut[i] = True
+            grew = True
+    return grew
+
+
+@njit
 def step_kernel(
     par: np.ndarray,
     ip: np.ndarray,
@@ -835,9 +848,14 @@ def step_kernel(
     sat = np.empty(m, np.bool_)
     tau = np.empty(m)
     derivative_kernel(par, ip, st, iv, t, y, G0, fd0[0], f1, sat, tau)
-    # W (its elimination) of the step start, reused by all substeps (W-method)
+    # W (its elimination) of the step start, reused by all substeps (W-method); a cable is
+    # stiff in it if taut at the step start or at any later stage point (_grow_taut)
     W = (np.empty((10, m)), np.empty((6, 6)), np.empty(6), np.empty((6, 6)))
-    w_factor_kernel(par, position, a, iv[4], G0, fd0, sat, W)
+    slack = -par[_SLACK]
+    taut = np.empty(m, np.bool_)
+    for i in range(m):
+        taut[i] = fd0[1, i] > slack
+    w_factor_kernel(par, position, a, iv[4], G0, fd0, sat, taut, W)
     ft = np.zeros(n)
     if iv[3] != 0.0:
         # explicit time derivative of the interpolated setpoint, times a (none while saturated)
@@ -855,6 +873,8 @@ def step_kernel(
     k1 = np.empty(n)
     k2 = np.empty(n)
     f2 = np.empty(n)
+    b = np.empty(n)
+    sat_s = np.empty(m, np.bool_)  # of the later evaluations: W keeps the step start's sat
     tmp = np.empty(12 + 2 * m)
     for sub in range(n_sub):
         if sub:
@@ -880,18 +900,33 @@ def step_kernel(
                 )
                 l1[i] = l2[i] - dl
             cable_forces_kernel(par, y, G1, fd1)
-            derivative_kernel(par, ip, st, iv, t, y, G1, fd1[0], f1, sat, tau)
+            derivative_kernel(par, ip, st, iv, t, y, G1, fd1[0], f1, sat_s, tau)
+            if _grow_taut(fd1, taut, slack):
+                w_factor_kernel(par, position, a, iv[4], G0, fd0, sat, taut, W)
         # (I - a W) k1 = f1 + a f_t (one solve: W^-1 is linear)
         for j in range(n):
-            f1[j] += ft[j]
-        w_solve_kernel(par, a, G0, W, f1, k1, tmp)
-        for j in range(n):
-            y2[j] = k1[j] * h + y[j]
-        if geometry_kernel(geo, pulley, y2, G2) != IK_OK:
-            f2[:] = np.nan  # kinematics undefined at the stage point: rejected below
-        else:
+            b[j] = f1[j] + ft[j]
+        while True:
+            w_solve_kernel(par, a, G0, W, b, k1, tmp)
+            for j in range(n):
+                y2[j] = k1[j] * h + y[j]
+            ik_ok = geometry_kernel(geo, pulley, y2, G2) == IK_OK
+            if not ik_ok:
+                break
             cable_forces_kernel(par, y2, G2, fd2)
-            derivative_kernel(par, ip, st, iv, t + h, y2, G2, fd2[0], f2, sat, tau)
+            # A cable slack in W but taut at the stage point makes its stiff spring and damper
+            # explicit: a slack cable reeled in hard is pulled taut by its damping within the
+            # stage (eta r_w dtheta / L0 ~ 100 N), the stage's force is then ~1e5 too large and
+            # the substep lands in a spurious period-2 orbit (the plant freezes, the local
+            # error estimate ~5e-3 of its tolerance). Redo the substep with the cable stiff in
+            # W; taut only grows, so at most m redos per step.
+            if not _grow_taut(fd2, taut, slack):
+                break
+            w_factor_kernel(par, position, a, iv[4], G0, fd0, sat, taut, W)
+        if ik_ok:
+            derivative_kernel(par, ip, st, iv, t + h, y2, G2, fd2[0], f2, sat_s, tau)
+        else:
+            f2[:] = np.nan  # kinematics undefined at the stage point: rejected below
         for j in range(n):
             f2[j] = f2[j] - k1[j] - k1[j] - ft[j]
         w_solve_kernel(par, a, G0, W, f2, k2, tmp)
