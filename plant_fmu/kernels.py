@@ -54,6 +54,7 @@ __all__ = [
     "refresh_kernel",
     "rhs_kernel",
     "step_kernel",
+    "stalled_kernel",
 ]
 
 GAMMA = 1.0 - 1.0 / math.sqrt(2.0)
@@ -159,10 +160,20 @@ STATUS = {
     "pulley": 7,
     "input": 8,  # an input is non-finite, l_cmd <= 0 or payload_mass < 0
     "mass_stale": 9,  # the payload changed: recompute the mass properties and call again
+    "stalled": 10,  # info: t, largest speed (m/s or rad/s), 0 translation / 1 rotation
 }
-_REJECTED, _NONFINITE, _FORCE, _FRAME, _UNSTRAINED, _CARDAN, _PULLEY, _INPUT, _MASS_STALE = range(
-    1, 10
-)
+(
+    _REJECTED,
+    _NONFINITE,
+    _FORCE,
+    _FRAME,
+    _UNSTRAINED,
+    _CARDAN,
+    _PULLEY,
+    _INPUT,
+    _MASS_STALE,
+    _STALLED,
+) = range(1, 11)
 
 
 # --- layout of wk, geometry blocks -----------------------------------------------------------
@@ -795,6 +806,27 @@ def _check_state(par: np.ndarray, y: np.ndarray, fd: np.ndarray, ik: int, info: 
 
 
 @njit
+def stalled_kernel(y0: np.ndarray, y: np.ndarray, dt: float, info: np.ndarray) -> bool:
+    """Whether a step of dt (s) from y0 to y is a spurious fixed point of the integrator: the
+    position r (the angles phi) moved less than 1e-3 of |v| dt (|omega| dt) although v (omega)
+    changed by less than 1e-3 of itself and |v| dt > 1e-9 m (|omega| dt > 1e-9 rad). With v
+    nearly constant over the step, dr/dt = v makes |dr| about |v| dt; only an oscillation
+    of the step's period could return r, and the plant's modes are below ~110 Hz (module
+    docstring of :mod:`plant_fmu.model`). On True, writes the speed and 0 (translation) or 1
+    (rotation) into info[1:3]."""
+    for q in range(2):
+        sp, dv, dx = 0.0, 0.0, 0.0
+        for j in range(3):
+            sp = max(sp, abs(y0[6 + 3 * q + j]))
+            dv = max(dv, abs(y[6 + 3 * q + j] - y0[6 + 3 * q + j]))
+            dx = max(dx, abs(y[3 * q + j] - y0[3 * q + j]))
+        if sp * dt > 1e-9 and dv < 1e-3 * sp and dx < 1e-3 * sp * dt:
+            info[1], info[2] = sp, q
+            return True
+    return False
+
+
+@njit
 def _grow_taut(fd: np.ndarray, taut: np.ndarray, slack: float) -> bool:
     """Mark the cables whose unclipped force fd[1] exceeds ``slack`` (N) taut; returns whether
     any was not yet."""
@@ -954,6 +986,9 @@ def step_kernel(
     status = _check_state(par, y, fdf, ik, info)
     if status:
         return status
+    if stalled_kernel(st[1 : 1 + n], y, dt, info):
+        info[0] = st[0]
+        return _STALLED
     # ---- commit ----
     st[1 : 1 + n] = y
     _copy_geometry(Gf, G0)

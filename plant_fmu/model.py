@@ -580,6 +580,14 @@ class CdprPlant:
                 f"local error {info[2]:.3g}); the state was kept at the start of the step, retry "
                 "with a smaller dt or internal_step"
             )
+        if status == _ST["stalled"]:
+            what = ("position", "v", "m/s") if info[2] == 0.0 else ("orientation", "omega", "rad/s")
+            return PlantStepRejected(
+                f"integration stalled at t = {info[0]:.6g} s: the platform {what[0]} did not move "
+                f"in the step although |{what[1]}| = {info[1]:.3g} {what[2]} (a spurious fixed "
+                "point of the W-method, not an equilibrium); the state was kept at the start of "
+                "the step, retry with a smaller dt or internal_step"
+            )
         if status == _ST["nonfinite"]:
             return PlantDivergedError(
                 f"integration diverged at t = {t:.6g} s (non-finite state); state kept at the "
