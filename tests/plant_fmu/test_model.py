@@ -238,8 +238,11 @@ def test_slack_cable_and_retension(robot):
     p.l_cmd = l0
     for _ in range(400):
         p.step(DT)
+    # back at rest in the reset's equilibrium (the W-method froze 20-45 N off it with |v| ~ 1
+    # cm/s before W took the cables taut at the stage points, test_retension.py)
     np.testing.assert_allclose(p.f_true, f0, atol=1e-3)
     np.testing.assert_allclose(p.r, 0.0, atol=1e-7)
+    assert np.max(np.abs(p.v)) < 1e-6
 
 
 def test_force_mode_holds_equilibrium(robot):
@@ -376,6 +379,48 @@ def test_too_large_step_is_rejected_and_state_kept(robot):
         p.step(0.05)
     assert np.array_equal(p.get_state(), s)
     assert issubclass(PlantStepRejected, PlantError)
+
+
+def test_stalled_step_is_rejected_not_committed(robot, monkeypatch):
+    """The backstop for a spurious fixed point of the W-method (the slack / re-tension freeze,
+    tests/plant_fmu/test_retension.py): a step after which the platform has not moved although
+    its velocity is nonzero and constant is detected and raised as PlantStepRejected, the state
+    kept; real steps, rest and a velocity reversal are not stalls."""
+    from plant_fmu import kernels as K
+
+    p = CdprPlant(robot, loop="ideal")
+    lc = p.l_cmd.copy()
+    lc[0] += 1e-3
+    p.l_cmd = lc
+    for _ in range(5):
+        p.step(DT)
+    y0 = p.y
+    assert np.max(np.abs(p.v)) > 1e-3
+    info = np.zeros(8)
+    assert K.stalled_kernel(y0, y0 + 1e-13, DT, info)  # the freeze: the state repeats
+    assert info[2] == 0.0 and info[1] == np.max(np.abs(y0[6:9]))
+    p.step(DT)
+    assert not K.stalled_kernel(y0, p.y, DT, info)
+    y_back = y0.copy()
+    y_back[6:12] = -y0[6:12]  # reversed within the step, the pose back where it was: motion
+    assert not K.stalled_kernel(y0, y_back, DT, info)
+    rest = CdprPlant(robot, loop="ideal").y
+    assert not K.stalled_kernel(rest, rest, DT, info)
+    rest[9] = 0.3  # turning in place, phi unchanged
+    assert K.stalled_kernel(rest, rest, DT, info) and info[2] == 1.0
+
+    def stalled_step(par, ip, geo, st, wk, dt, noise, with_sensor):
+        info = wk[K.wk_offsets(ip[0])[5] :][:8]
+        y = st[1 : 1 + ip[1]]
+        assert K.stalled_kernel(y, y.copy(), dt, info)
+        info[0] = st[0]
+        return K.STATUS["stalled"]
+
+    monkeypatch.setattr(K, "step_kernel", stalled_step)
+    s = p.get_state()
+    with pytest.raises(PlantStepRejected, match=r"stalled at t = 0.006 s: the platform position"):
+        p.step(DT)
+    assert np.array_equal(p.get_state(), s)
 
 
 def test_robot_file_tables(robot):
