@@ -946,12 +946,12 @@ def step_kernel(
             if not ik_ok:
                 break
             cable_forces_kernel(par, y2, G2, fd2)
-            # A cable slack in W but taut at the stage point makes its stiff spring and damper
-            # explicit: a slack cable reeled in hard is pulled taut by its damping within the
-            # stage (eta r_w dtheta / L0 ~ 100 N), the stage's force is then ~1e5 too large and
-            # the substep lands in a spurious period-2 orbit (the plant freezes, the local
-            # error estimate ~5e-3 of its tolerance). Redo the substep with the cable stiff in
-            # W; taut only grows, so at most m redos per step.
+            # A cable slack in W but taut at the stage point has its stiff spring and damper
+            # explicit: a slack cable whose winch reels in at full torque is pulled taut within
+            # the stage by its damping (eta r_w dtheta / L0 ~ 100 N), and such substeps fell into
+            # a spurious period-2 orbit, the plant frozen off its equilibrium with the local
+            # error estimate at 5e-3 of its tolerance (module docstring of plant_fmu.model).
+            # Redo the substep with the cable stiff in W; taut only grows: <= m redos per step.
             if not _grow_taut(fd2, taut, slack):
                 break
             w_factor_kernel(par, position, a, iv[4], G0, fd0, sat, taut, W)

@@ -70,7 +70,19 @@ structured approximation of the Jacobian: the exact stiff terms (cable stiffness
 winch inertia, friction, drive gains; linear per cable given the geometry) plus the kinematic
 couplings, leaving out geometric stiffness, gyroscopic and the slow mass-matrix/orientation
 derivatives (with the exact finite-difference Jacobian instead, the error below is unchanged).
-W is formed once per communication step and reused by its substeps. A solve with
+W is formed once per communication step and reused by its substeps, except that a cable
+slack in W (unclipped force below -w_slack_margin at the step start) that is taut at a later
+substep start or stage point is made stiff in W and that substep redone: left slack, its stiff
+spring and damper are explicit, and a slack cable whose winch reels in at full torque is pulled
+taut within the stage by its damping alone (eta r_w dtheta / L0 ~ 100 N); the substeps then fell
+into a spurious period-2 orbit that froze the plant 20-45 N off its equilibrium with |v| ~ 1
+cm/s while every step "succeeded" (tests/plant_fmu/test_retension.py). The taut set only grows
+within a step: at most m redos, none in normal operation. The same rule for the drives (a drive
+unsaturated at a stage point unsaturated in W) is NOT applied: it made the transients of
+saturating events 2-3x less accurate (3 -> 8 N against internal_step 1e-5 s) and no freeze came
+from saturation. As a backstop, a step that leaves r (phi) where it was although v (omega) is
+nonzero and constant over the step (:func:`plant_fmu.kernels.stalled_kernel`) is not committed
+but raised as PlantStepRejected. A solve with
 (I - gamma h W) eliminates the per-cable winch/drive unknowns (scalar formulas per cable), which
 leaves one 6 x 6 system S = M0 + a A^T K_eff A in the platform's velocities, LU-factorized once
 per step (:func:`plant_fmu.kernels.w_factor_kernel`, :func:`~plant_fmu.kernels.w_solve_kernel`).
@@ -194,10 +206,11 @@ class CdprPlant:
     """
 
     force_limit_diverged = 1.0e4  # N; a cable force beyond this is treated as divergence
-    # A cable counts as taut in the W matrix while its unclipped force exceeds -w_slack_margin (N).
+    # A cable counts as taut in the W matrix while its unclipped force exceeds -w_slack_margin (N)
+    # at the step start or at any later evaluation of the step (module docstring, Integrator).
     # Overestimating the stiffness in W is harmless (the W-method stays 2nd order, more damped);
     # underestimating it for a cable that re-tensions within the step makes the stiff spring
-    # explicit and chatters at the slack boundary.
+    # explicit: chatter at the slack boundary, or the plant frozen off its equilibrium.
     w_slack_margin = 5.0
 
     def __init__(
