@@ -884,7 +884,8 @@ def step_kernel(
     # stiff in it if taut at the step start or at any later stage point (_grow_taut)
     W = (np.empty((10, m)), np.empty((6, 6)), np.empty(6), np.empty((6, 6)))
     slack = -par[_SLACK]
-    taut = np.empty(m, np.bool_)
+    flags = np.empty(2 * m, np.bool_)  # taut and sat_s in one allocation
+    taut = flags[:m]
     for i in range(m):
         taut[i] = fd0[1, i] > slack
     w_factor_kernel(par, position, a, iv[4], G0, fd0, sat, taut, W)
@@ -905,8 +906,8 @@ def step_kernel(
     k1 = np.empty(n)
     k2 = np.empty(n)
     f2 = np.empty(n)
-    b = np.empty(n)
-    sat_s = np.empty(m, np.bool_)  # of the later evaluations: W keeps the step start's sat
+    b = k2  # f1 + a f_t while k1 is solved (k2 comes after)
+    sat_s = flags[m:]  # of the later evaluations: W keeps the step start's sat
     tmp = np.empty(12 + 2 * m)
     for sub in range(n_sub):
         if sub:
