@@ -35,7 +35,7 @@ from sims.experiments.scenarios import (
     trajectory,
 )
 from sims.experiments.scenarios import DISTURBANCE_POSITIONS as POSITIONS
-from sims.experiments.stationary import stationary_section
+from sims.experiments.stationary import stationary_cell, stationary_section
 
 __all__ = [
     "PAPER_TABLE2",
@@ -488,6 +488,14 @@ def _table2_section(
             f"{gain:.1f}. Its mean force is that of FCN's stationary state (below), which the "
             "geometry and the wrench set, not the model errors (IK's "
             f"{key} here differs from the paper's by {ik_dev:+.2f})."
+        )
+        mass = PAYLOAD_MASS if loaded else 0.0
+        pred = stationary_cell(NOMINAL, pos, mass)[0 if key.startswith("f_") else 1]
+        moved = s[key] - pred
+        why += (
+            f" FCN's stationary state from the statics (below) has {key} {pred:.2f}; this run "
+            f"differs from it by {moved:+.2f}"
+            + (", so the miss is in the stationary state itself." if abs(moved) < 0.1 else ".")
         )
         lines.append(why)
     lines.append("")

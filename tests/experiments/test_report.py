@@ -16,6 +16,7 @@ from sims.experiments.report import (
     write_report,
 )
 from sims.experiments.scenarios import NOMINAL, Settings
+from sims.experiments.stationary import stationary_cell
 
 # the drives' torque limit as a cable force (robot file: winch.torque_limit / winch.radius), N
 F_TORQUE = NOMINAL.torque_limit / NOMINAL.winch_radius
@@ -102,6 +103,9 @@ def test_fcn_cells_against_the_paper_follow_the_numbers(tmp_path: Path) -> None:
     assert "7 of 8 met." in text
     assert "| r2 | f_mean_w | 15.60 | 17.1 | -1.50 | ±1: **missed** |" in text
     assert "- r2 f_mean_w: a stationary state (|α| settled)" in text
+    # the statics' stationary state (16.06 N with the weight on the axis) is named beside it
+    pred = stationary_cell(NOMINAL, "r2", 2.916)[0]
+    assert f"has f_mean_w {pred:.2f}; this run differs from it by {15.6 - pred:+.2f}." in text
 
 
 def test_a_limit_cycle_is_explained_with_the_nullspace_gain(tmp_path: Path) -> None:
