@@ -10,7 +10,10 @@ next fmi2DoStep. The messages logged through the FMI logger are asserted in both
 from __future__ import annotations
 
 import gc
+import json
 import math
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -420,32 +423,58 @@ def _cycle_instances(plant_fmu: Path, unzip_dir: Path, count: int) -> None:
         fmu.freeInstance()
 
 
+def _alive_models() -> int:
+    """Slave objects or plant models of this process that gc still knows."""
+    return sum(
+        1
+        for o in gc.get_objects()
+        if type(o).__name__ == "CdprPlant"
+        and type(o).__module__ in ("plant_fmu.slave", "plant_fmu.model")
+    )
+
+
+# The loop runs in a fresh interpreter: RSS growth in the test process depends on what the rest
+# of the suite left in its heap (measured: 2.7 MB alone, 9.0 MB after the whole suite).
+_LOOP = r"""
+import gc, importlib.util, json, sys
+from pathlib import Path
+spec = importlib.util.spec_from_file_location("plant_fmu_tests", sys.argv[1])
+t = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(t)
+fmu, tmp = Path(sys.argv[2]), Path(sys.argv[3])
+t._cycle_instances(fmu, tmp / "warm-up", 300)
+gc.collect()
+before = t._rss_mb()
+t._cycle_instances(fmu, tmp / "loop", 1000)
+gc.collect()
+print(json.dumps({"rss_mb": t._rss_mb() - before, "alive": t._alive_models()}))
+"""
+
+
 @pytest.fixture(scope="module")
 def loop_growth(plant_fmu: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, float]:
-    """Run the 1,000-iteration instantiate/free loop once, after a 300-iteration warm-up.
+    """Run the 1,000-iteration instantiate/free loop once, after a 300-iteration warm-up, in a
+    fresh interpreter (``_LOOP``).
 
     The warm-up takes the one-time costs out of the figure: the first few hundred instances
     load code lazily (numba's typing and lowering registries, the compiled kernels) and grow RSS
     by about 7 MB once; measured here after 20 warm-up cycles: +6.9 MB for the next 500, then
     +1.2, +0.8, +0.9 MB for each further 500 (a per-instance cost, not a one-time one)."""
     tmp = tmp_path_factory.mktemp("loop")
-    _cycle_instances(plant_fmu, tmp / "warm-up", 300)
-    gc.collect()
-    before = _rss_mb()
-    _cycle_instances(plant_fmu, tmp / "loop", 1000)
-    gc.collect()
-    return {"rss_mb": _rss_mb() - before}
+    proc = subprocess.run(
+        [sys.executable, "-c", _LOOP, __file__, str(plant_fmu), str(tmp)],
+        capture_output=True,
+        text=True,
+        check=False,
+        timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
 def test_freed_instances_leave_no_slave_or_model_behind(loop_growth) -> None:
     """Our side of the memory budget: no slave object or plant model outlives fmi2FreeInstance."""
-    alive = [
-        o
-        for o in gc.get_objects()
-        if type(o).__name__ == "CdprPlant"
-        and type(o).__module__ in ("plant_fmu.slave", "plant_fmu.model")
-    ]
-    assert alive == []
+    assert loop_growth["alive"] == 0
 
 
 def test_instantiate_free_loop_does_not_grow_memory(loop_growth) -> None:

@@ -158,9 +158,13 @@ def test_fmu_bundles_what_it_imports(trajectory_fmu: Path) -> None:
 # project's packages and pythonfmu must then come from the FMU's resources folder.
 _ISOLATED = r"""
 import importlib.util, json, sys
+import os
 root = sys.argv[1]
 sys.meta_path[:] = [f for f in sys.meta_path if "__editable__" not in getattr(f, "__module__", "")]
-sys.path[:] = [p for p in sys.path if p not in ("", ".") and not p.startswith(root)]
+# a folder of the project, not merely a name sharing its prefix (a venv at root + "-venv")
+sys.path[:] = [
+    p for p in sys.path if p not in ("", ".") and p != root and not p.startswith(root + os.sep)
+]
 project = ("cdpr", "fmu_common", "trajectory_fmu", "sims")
 hidden = {m: importlib.util.find_spec(m) is None for m in project}
 from fmpy import extract, simulate_fmu
