@@ -485,9 +485,7 @@ def _table2_section(
             )
             if not settled
             else f"a stationary state (|α| settled); the force correction's gain there is "
-            f"{gain:.1f}. Its mean force is that of FCN's stationary state (below), which the "
-            "geometry and the wrench set, not the model errors (IK's "
-            f"{key} here differs from the paper's by {ik_dev:+.2f})."
+            f"{gain:.1f} (IK's {key} here differs from the paper's by {ik_dev:+.2f})."
         )
         mass = PAYLOAD_MASS if loaded else 0.0
         pred = stationary_cell(NOMINAL, pos, mass)[0 if key.startswith("f_") else 1]
@@ -495,7 +493,12 @@ def _table2_section(
         why += (
             f" FCN's stationary state from the statics (below) has {key} {pred:.2f}; this run "
             f"differs from it by {moved:+.2f}"
-            + (", so the miss is in the stationary state itself." if abs(moved) < 0.1 else ".")
+            + (
+                ", so the miss is in the stationary state itself, which the geometry and the "
+                "wrench set, not the gains, the loop or the model errors."
+                if abs(moved) < 0.1
+                else "."
+            )
         )
         lines.append(why)
     lines.append("")

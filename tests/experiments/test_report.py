@@ -106,6 +106,9 @@ def test_fcn_cells_against_the_paper_follow_the_numbers(tmp_path: Path) -> None:
     # the statics' stationary state (16.06 N with the weight on the axis) is named beside it
     pred = stationary_cell(NOMINAL, "r2", 2.916)[0]
     assert f"has f_mean_w {pred:.2f}; this run differs from it by {15.6 - pred:+.2f}." in text
+    t2[("r2", "fcn")]["f_mean_w"] = pred - 0.05  # still a miss (paper 17.1, tolerance 1 N)
+    text = _report(tmp_path, t2)
+    assert "differs from it by -0.05, so the miss is in the stationary state itself" in text
 
 
 def test_a_limit_cycle_is_explained_with_the_nullspace_gain(tmp_path: Path) -> None:
