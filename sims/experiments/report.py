@@ -35,7 +35,7 @@ from sims.experiments.scenarios import (
     trajectory,
 )
 from sims.experiments.scenarios import DISTURBANCE_POSITIONS as POSITIONS
-from sims.experiments.stationary import stationary_cell, stationary_section
+from sims.experiments.stationary import stationary_cells, stationary_section
 
 __all__ = [
     "PAPER_TABLE2",
@@ -460,6 +460,7 @@ def _table2_section(
             )
     lines += ["", f"{n_met} of {n_all} met."]
     gm = (tuning or {}).get("paper_margins", {}).get("gain_margin_db")
+    predicted = stationary_cells(NOMINAL, PAYLOAD_MASS, POSITIONS)  # the statics (below)
     for pos, key in missed:
         s = table2[(pos, "fcn")]
         loaded = key.endswith("_w")
@@ -487,8 +488,7 @@ def _table2_section(
             else f"a stationary state (|α| settled); the force correction's gain there is "
             f"{gain:.1f} (IK's {key} here differs from the paper's by {ik_dev:+.2f})."
         )
-        mass = PAYLOAD_MASS if loaded else 0.0
-        pred = stationary_cell(NOMINAL, pos, mass)[0 if key.startswith("f_") else 1]
+        pred = predicted[pos][key]
         moved = s[key] - pred
         why += (
             f" FCN's stationary state from the statics (below) has {key} {pred:.2f}; this run "
@@ -505,6 +505,7 @@ def _table2_section(
     lines += stationary_section(
         NOMINAL,
         PAYLOAD_MASS,
+        predicted,
         {pos: table2[(pos, "fcn")] for pos in POSITIONS if (pos, "fcn") in table2},
         {pos: PAPER_TABLE2[(pos, "fcn")][:4] for pos in POSITIONS},
         TABLE2_TOL,

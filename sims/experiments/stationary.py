@@ -20,7 +20,13 @@ from cdpr.kinematics import inverse_kinematics
 from cdpr.robot import Robot
 from fcn_fmu.stationary import stationary_forces
 
-__all__ = ["stationary_cell", "placement_study", "stationary_section", "PLACEMENT_MM"]
+__all__ = [
+    "stationary_cell",
+    "stationary_cells",
+    "placement_study",
+    "stationary_section",
+    "PLACEMENT_MM",
+]
 
 #: the payload's sideways offsets (x, y) of the study, mm; the platform spans
 #: |x| <= 22 mm, |y| <= 40 mm (Table 1's b_i)
@@ -41,6 +47,19 @@ def stationary_cell(
     g = robot.gravity_wrench(np.eye(3), mass, offset)
     s = stationary_forces(AT, g, robot.f_ref, robot.f_min, robot.f_max, p_scale)
     return s.f_mean, s.p
+
+
+def stationary_cells(
+    robot: Robot, mass: float, positions: tuple[str, ...]
+) -> dict[str, dict[str, float]]:
+    """Table 2's FCN cells predicted at each position: {position: {"f_mean", "p", "f_mean_w",
+    "p_w"}} (the keys of the disturbance summary), without and with ``mass`` kg on the axis."""
+    cells = {}
+    for pos in positions:
+        f0, p0 = stationary_cell(robot, pos, 0.0)
+        fw, pw = stationary_cell(robot, pos, mass)
+        cells[pos] = {"f_mean": f0, "p": p0, "f_mean_w": fw, "p_w": pw}
+    return cells
 
 
 def placement_study(
@@ -69,13 +88,15 @@ def placement_study(
 def stationary_section(
     robot: Robot,
     mass: float,
+    predicted: dict[str, dict[str, float]],
     fcn_runs: dict[str, dict[str, Any]],
     paper: dict[str, tuple[float, float, float, float]],
     tol: dict[str, float],
 ) -> list[str]:
-    """report.md lines: FCN's f̄, f̄_w, p, p_w predicted from the statics beside the runs'
-    (``fcn_runs``: position -> disturbance summary) and the paper's (position -> (f̄, f̄_w, p,
-    p_w)), then the weight-placement study for the weighted cells."""
+    """report.md lines: FCN's f̄, f̄_w, p, p_w predicted from the statics (``predicted``:
+    :func:`stationary_cells` for ``robot`` and ``mass``) beside the runs' (``fcn_runs``:
+    position -> disturbance summary) and the paper's (position -> (f̄, f̄_w, p, p_w)), then the
+    weight-placement study for the weighted cells."""
     lines = [
         "FCN's stationary state predicted from the statics alone (`fcn_fmu.stationary`: the "
         "forces in equilibrium closest to f_ref in the (p + 1)-norm, where Algorithm 2's α is "
@@ -87,8 +108,8 @@ def stationary_section(
     ]
     worst = 0.0
     for pos, s in fcn_runs.items():
-        f0, p0 = stationary_cell(robot, pos, 0.0)
-        fw, pw = stationary_cell(robot, pos, mass)
+        c = predicted[pos]
+        f0, p0, fw, pw = c["f_mean"], c["p"], c["f_mean_w"], c["p_w"]
         worst = max(worst, abs(f0 - s["f_mean"]), abs(fw - s["f_mean_w"]))
         pf = paper[pos]
         lines.append(

@@ -6,7 +6,12 @@ import numpy as np
 import pytest
 
 from sims.experiments.scenarios import NOMINAL
-from sims.experiments.stationary import placement_study, stationary_cell, stationary_section
+from sims.experiments.stationary import (
+    placement_study,
+    stationary_cell,
+    stationary_cells,
+    stationary_section,
+)
 
 PAPER_W = {"r1": (15.47, 15.87), "r2": (17.1, 5.36)}
 
@@ -33,6 +38,7 @@ def test_section_puts_prediction_beside_the_run() -> None:
         stationary_section(
             NOMINAL,
             2.916,
+            stationary_cells(NOMINAL, 2.916, ("r1",)),
             runs,
             {"r1": (14.76, 15.47, 6.1, 15.87)},
             {"f_mean_w": 1.0, "p_w": 2.0},
