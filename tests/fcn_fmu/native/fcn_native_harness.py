@@ -10,7 +10,6 @@ formats printf-style messages of C FMUs), so a failing call can be asserted on i
 
 from __future__ import annotations
 
-import ctypes
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -117,24 +116,12 @@ class Opened:
 
 
 def _callbacks(messages: list[tuple[int, str]]) -> Any:
-    from fmpy import calloc, free
-    from fmpy.fmi2 import (
-        fmi2CallbackAllocateMemoryTYPE,
-        fmi2CallbackFreeMemoryTYPE,
-        fmi2CallbackFunctions,
-        fmi2CallbackLoggerTYPE,
+    """The master's FMI callbacks, logging (status, message) into ``messages``."""
+    from sims.cosim.master import fmi2_callbacks
+
+    return fmi2_callbacks(
+        lambda name, status, category, message: messages.append((status, message))
     )
-    from fmpy.logging import addLoggerProxy
-
-    def logger(env, instance, status, category, message):  # noqa: ANN001 (C callback)
-        messages.append((int(status), message.decode("utf-8", "replace") if message else ""))
-
-    callbacks = fmi2CallbackFunctions()
-    callbacks.logger = fmi2CallbackLoggerTYPE(logger)
-    callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-    callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-    addLoggerProxy(ctypes.byref(callbacks))
-    return callbacks
 
 
 @contextmanager
