@@ -12,14 +12,24 @@ from .kinematics import (
     structure_matrix,
 )
 from .pose import angular_velocity_matrix, cardan_angles, rotation_matrix, split_pose
-from .robot import IPANEMA_MINI_FILE, Robot, RobotFileError, ipanema_mini, load_robot
+from .robot import (
+    IPANEMA_MINI_FILE,
+    MOTIONS,
+    ROBOT_FILES,
+    Robot,
+    RobotFileError,
+    ipanema_mini,
+    load_robot,
+    shipped_robot,
+)
 
-# Trajectory end points of Eq. 21 (m), all at orientation R = I.
-R0 = (0.0, 0.0, 0.0)
-R1 = (0.180, 0.140, 0.100)
-R2 = (0.180, 0.0, 0.0)
-R3 = (-0.140, 0.150, -0.035)
-POSITIONS = {"r0": R0, "r1": R1, "r2": R2, "r3": R3}
+# Trajectory end points of Eq. 21 (m), all at orientation R = I: the positions of the IPAnema
+# Mini's named points (its robot file's [points] table r0..r3).
+POSITIONS: dict[str, tuple[float, float, float]] = {
+    key: (float(pose[0]), float(pose[1]), float(pose[2]))
+    for key, pose in ipanema_mini().points.items()
+}
+R0, R1, R2, R3 = (POSITIONS[k] for k in ("r0", "r1", "r2", "r3"))
 
 __all__ = [
     "Robot",
@@ -28,6 +38,9 @@ __all__ = [
     "load_robot",
     "check_model",
     "IPANEMA_MINI_FILE",
+    "MOTIONS",
+    "ROBOT_FILES",
+    "shipped_robot",
     "Kinematics",
     "KINEMATIC_MODELS",
     "inverse_kinematics",

@@ -1,14 +1,25 @@
 """Force measures of Fabritius et al. shared by the controllers, the plant and the experiments.
 
 One place for Eq. 12's force limit violation p and Eq. 20's mean force, so the FCN controller,
-the MPC baseline, the plant's statics and the reports all measure the same thing.
+the MPC baseline, the plant's statics and the reports all measure the same thing; and the force
+distribution of Eq. 3 nearest to f_ref (the IK pretension the plant is calibrated to at home,
+the controllers' start values) with the acceleration its slack allows. Not in
+:mod:`cdpr.check`: the controller FMUs import this module, and ``cdpr.check`` brings
+``cdpr.workspace`` and with it scipy.optimize and scipy.spatial, whose modules crashed a C
+host's Py_FinalizeEx in the FMU's interpreter (heap corruption in scipy's _uarray at exit;
+tests/third_party/test_c_host.py).
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .jit import njit
+from .kinematics import inverse_kinematics
+from .pose import rotation_matrix
+from .robot import Robot
 
 __all__ = [
     "P_SCALE_PAPER",
@@ -17,6 +28,9 @@ __all__ = [
     "violation_p",
     "mean_force",
     "mean_force_kernel",
+    "reference_distribution",
+    "home_pretension",
+    "followable_acceleration",
 ]
 
 P_SCALE_PAPER = 2.0
@@ -100,3 +114,51 @@ def mean_force(f: np.ndarray) -> np.ndarray | float:
     if f.ndim == 1:
         return float(mean_force_kernel(f))
     return f.mean(axis=1)
+
+
+def reference_distribution(AT: np.ndarray, g: np.ndarray, f_ref: float) -> np.ndarray:
+    """The solution of Eq. 3 (A^T f + g = 0) nearest to f_ref 1 in the 2-norm (Eq. 5 with the
+    nullspace part that minimizes ||f - f_ref 1||): f = f_ref 1 - A^{T+} (A^T f_ref 1 + g).
+
+    The pretension a position-controlled (IK) robot is calibrated to at a pose; it ignores the
+    force limits (compare with f_min, f_max). AT : (n, m); g : (n,), N and N m. Returns (m,), N.
+    """
+    AT = np.asarray(AT, dtype=float)
+    ones = np.full(AT.shape[1], float(f_ref))
+    return ones - np.linalg.pinv(AT) @ (AT @ ones + np.asarray(g, dtype=float))
+
+
+def home_pretension(robot: Robot, model: str = "pulley") -> np.ndarray:
+    """The IK pretension at home (m,), N: :func:`reference_distribution` of the robot's degrees
+    of freedom at ``robot.home`` under its weight, the forces the plant's drives are calibrated
+    to there (:func:`plant_fmu.statics.calibration`) and so the forces a loop starts with. The
+    controllers' start values of their force inputs, so that a master that feeds start values
+    before the first exchange feeds the plant's forces. Raises ValueError if the cable model is
+    undefined at home."""
+    x = robot.spatial_pose(robot.home)
+    kin = inverse_kinematics(robot, x, model)
+    g = robot.dof_rows(robot.gravity_wrench(rotation_matrix(x[3:])))
+    return reference_distribution(robot.dof_rows(kin.AT), g, robot.f_ref)
+
+
+def followable_acceleration(
+    robot: Robot, direction: np.ndarray, a_cap: float = math.inf, model: str = "pulley"
+) -> float:
+    """The platform acceleration (m/s^2) along the unit ``direction`` (6,) from rest at home that
+    half the force slack of the home pretension allows, at most ``a_cap``.
+
+    The forces at home f* (:func:`home_pretension`) plus the least-norm change
+    du = (A^T)^+ M a d (Eq. 6 at rest, on the robot's degrees of freedom) keep half of
+    min(f* - f_min, f_max - f*) on every cable. A motion asking more saturates or slackens
+    cables whatever the controller does (a trajectory's a_max should stay below it)."""
+    x = robot.spatial_pose(robot.home)
+    R = rotation_matrix(x[3:])
+    idx = list(robot.dof_index)
+    AT = robot.dof_rows(inverse_kinematics(robot, x, model).AT)
+    M = robot.mass_matrix(R)[np.ix_(idx, idx)]
+    du = np.abs(np.linalg.pinv(AT) @ (M @ robot.dof_rows(np.asarray(direction, dtype=float))))
+    f_star = home_pretension(robot, model)
+    slack = np.minimum(f_star - robot.f_min, robot.f_max - f_star)
+    with np.errstate(divide="ignore"):
+        limit = np.where(du > 0.0, 0.5 * slack / du, np.inf)
+    return float(min(a_cap, limit.min()))

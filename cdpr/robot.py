@@ -1,4 +1,4 @@
-"""Robot description of a redundantly-constrained CDPR (m cables, n = 6 DoF), read from TOML.
+"""Robot description of a redundantly-constrained CDPR (m cables, n DoF), read from TOML.
 
 The file format is documented in ``docs/robot-file.md``; ``cdpr/data/ipanema_mini.toml`` is the
 shipped example. All values are SI (m, kg, s, N, rad).
@@ -23,16 +23,32 @@ __all__ = [
     "ipanema_mini",
     "load_robot",
     "IPANEMA_MINI_FILE",
+    "ROBOT_FILES",
+    "shipped_robot",
+    "MOTIONS",
     "gravity_wrench_kernel",
 ]
 
 N_DOF = 6
+"""Degrees of freedom of a spatial platform (x, y, z and three Cardan angles)."""
+
+MOTIONS = {"spatial": (0, 1, 2, 3, 4, 5), "planar": (0, 1, 5)}
+"""Platform motion types (``platform.motion``) and, for each, the indices of its degrees of
+freedom in the spatial pose [x, y, z, a, b, c] and wrench [f_x, f_y, f_z, m_x, m_y, m_z]."""
 
 IPANEMA_MINI_FILE = Path(str(resources.files("cdpr") / "data" / "ipanema_mini.toml"))
 
+ROBOT_FILES: dict[str, Path] = {
+    stem: Path(str(resources.files("cdpr") / "data" / f"{stem}.toml"))
+    for stem in ("ipanema_mini", "spatial7", "spatial12", "ipanema2_large", "kntu_planar")
+}
+"""The robot files shipped in ``cdpr/data/`` by name (docs/robot-file.md, "Shipped robots"):
+the IPAnema Mini, a 7- and a 12-cable robot in the Mini's frame, the large IPAnema 2 (CASPR) and
+the planar 4-cable KNTU robot (CASPR)."""
+
 # Tables a robot file may carry beyond the ones cdpr validates; other packages own their meaning
 # (e.g. plant_fmu reads [model_errors] and [drive]).
-EXTRA_TABLES = ("model_errors", "drive", "sensor")
+EXTRA_TABLES = ("model_errors", "drive", "sensor", "study")
 
 
 def _read_only(a: np.ndarray) -> np.ndarray:
@@ -68,6 +84,22 @@ class Robot:
         cable runs into the pulley from its winch.
     gravity : (3,) gravitational acceleration in K0, m/s^2.
     cycle_time : controller cycle time, s.
+    motion : platform motion type (:data:`MOTIONS`): ``"spatial"`` (n = 6, pose [x, y, z, a, b,
+        c]) or ``"planar"`` (n = 3, pose [x, y, theta]: the platform moves in the plane z = 0 of
+        K0 and turns about z; z and the tilts are locked). A planar robot is stored as a spatial
+        one (a, b, center_of_mass and gravity as 3-vectors, z = 0 where the file gives 2;
+        inertia (3, 3) = I_zz * identity, of which only [2, 2] acts); its A^T and wrenches are
+        the rows :attr:`dof_index` of the spatial ones (:meth:`dof_rows`).
+    home : (n,) home pose (m, rad; Cardan XYZ, :mod:`cdpr.pose`), where the robot starts and
+        rests; default zeros (the origin of K0 at R = I).
+    points : named (n,) poses for experiments (e.g. the Mini's r0..r3 of Eq. 21), in file order.
+    trajectory_goal : the default motion's goal (Trajectory.fmu's start values: home -> goal): a
+        name of :attr:`points`; None: the first named point away from home (:attr:`default_goal`).
+    leaves_workspace : whether the default motion is declared to cross the wrench-feasible border
+        (the Mini's trajectory 3 of Eq. 21 does, on purpose: Section 4.4); an undeclared crossing
+        is a warning of ``robot check``.
+    trajectory_v_max, trajectory_a_max : peak path speed (m/s) and acceleration (m/s^2) of the
+        default motion; default the paper's 1 m/s and 27 m/s^2 (Section 4.4).
     extras : further tables of the file (``model_errors``, ``drive``, ``sensor``), unvalidated here.
     """
 
@@ -90,6 +122,13 @@ class Robot:
     swivel_axis: np.ndarray
     gravity: np.ndarray
     cycle_time: float
+    motion: str = "spatial"
+    home: np.ndarray | None = None
+    points: dict[str, np.ndarray] = field(default_factory=dict)
+    trajectory_goal: str | None = None
+    leaves_workspace: bool = False
+    trajectory_v_max: float = 1.0
+    trajectory_a_max: float = 27.0
     extras: dict[str, Any] = field(default_factory=dict, compare=False)
     source: str = field(default="<dict>", compare=False)
 
@@ -99,6 +138,28 @@ class Robot:
         return self.a.shape[0]
 
     def __post_init__(self) -> None:
+        if self.motion not in MOTIONS:
+            raise RobotFileError(
+                f"platform motion must be one of {tuple(MOTIONS)}, got {self.motion!r}"
+            )
+        n = self.n
+        home = np.zeros(n) if self.home is None else np.array(self.home, dtype=float)
+        if home.shape != (n,):
+            raise RobotFileError(f"home pose must have shape ({n},), got {home.shape}")
+        object.__setattr__(self, "home", home)
+        points = {}
+        for key, pose in self.points.items():
+            pose = np.array(pose, dtype=float)
+            if pose.shape != (n,):
+                raise RobotFileError(f"point {key!r} must have shape ({n},), got {pose.shape}")
+            pose.setflags(write=False)
+            points[str(key)] = pose
+        object.__setattr__(self, "points", points)
+        if self.trajectory_goal is not None and self.trajectory_goal not in points:
+            raise RobotFileError(
+                f"field 'trajectory.goal' = {self.trajectory_goal!r} is not a name of [points] "
+                f"({', '.join(points) or 'none given'})"
+            )
         # a Robot is shared (ipanema_mini() is cached): its arrays must not change under anyone
         for f in fields(self):
             value = getattr(self, f.name)
@@ -108,11 +169,21 @@ class Robot:
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Robot):
             return NotImplemented
-        return all(
-            np.array_equal(getattr(self, f.name), getattr(other, f.name))
-            for f in fields(self)
-            if f.compare
-        )
+        for f in fields(self):
+            if not f.compare:
+                continue
+            mine, theirs = getattr(self, f.name), getattr(other, f.name)
+            if f.name == "points":
+                if list(mine) != list(theirs) or not all(
+                    np.array_equal(mine[k], theirs[k]) for k in mine
+                ):
+                    return False
+            elif isinstance(mine, np.ndarray) or isinstance(theirs, np.ndarray):
+                if not np.array_equal(mine, theirs):
+                    return False
+            elif mine != theirs:
+                return False
+        return True
 
     __hash__ = object.__hash__
 
@@ -138,8 +209,57 @@ class Robot:
 
     @property
     def n(self) -> int:
-        """Degrees of freedom of the platform (6)."""
-        return N_DOF
+        """Degrees of freedom of the platform: 6 for a spatial robot, 3 for a planar one."""
+        return len(MOTIONS[self.motion])
+
+    @property
+    def dof_index(self) -> tuple[int, ...]:
+        """Indices of the robot's degrees of freedom in the spatial pose [x, y, z, a, b, c] and
+        wrench (0..5 for a spatial robot, (0, 1, 5) for a planar one)."""
+        return MOTIONS[self.motion]
+
+    def spatial_pose(self, x: np.ndarray) -> np.ndarray:
+        """The spatial pose [x, y, z, a, b, c] (6,) of the robot's pose x (n,): the locked
+        coordinates of a planar robot are zero; a spatial robot's pose is returned as a copy."""
+        x = np.asarray(x, dtype=float)
+        if x.shape != (self.n,):
+            raise ValueError(f"pose must have shape ({self.n},), got {x.shape}")
+        out = np.zeros(N_DOF)
+        out[list(self.dof_index)] = x
+        return out
+
+    def dof_rows(self, v: np.ndarray) -> np.ndarray:
+        """The rows of a spatial (6, ...) array (a wrench, A^T) that are the robot's degrees of
+        freedom (:attr:`dof_index`): (n, ...)."""
+        return np.asarray(v)[list(self.dof_index)]
+
+    def point(self, name: str) -> np.ndarray:
+        """The named pose ``name`` (n,) of :attr:`points`; ``"home"`` gives :attr:`home` unless
+        the file names a point so. Raises KeyError listing the names there are."""
+        if name in self.points:
+            return self.points[name]
+        if name == "home":
+            return self.home
+        raise KeyError(
+            f"robot {self.name!r} has no point {name!r}; its points: "
+            f"{', '.join(['home', *self.points])}"
+        )
+
+    @property
+    def default_goal_name(self) -> str:
+        """Name of the default motion's goal: :attr:`trajectory_goal`, else the first named point
+        whose position or orientation differs from home's, else ``"home"`` (no motion)."""
+        if self.trajectory_goal is not None:
+            return self.trajectory_goal
+        for name, pose in self.points.items():
+            if not np.array_equal(pose, self.home):
+                return name
+        return "home"
+
+    @property
+    def default_goal(self) -> np.ndarray:
+        """The default motion's goal pose (n,): Trajectory.fmu moves home -> this by default."""
+        return self.point(self.default_goal_name)
 
     @classmethod
     def from_file(cls, path: str | Path) -> Robot:
@@ -187,21 +307,47 @@ class Robot:
                 raise RobotFileError(f"{where}field '{path}' must be finite")
             return out
 
+        def vec3(value: Any, path: str) -> np.ndarray:
+            """A 3-vector; a planar robot may give [x, y] (z = 0: in the plane of motion)."""
+            if motion == "planar" and isinstance(value, list) and len(value) == 2:
+                return np.append(arr(value, (2,), path), 0.0)
+            return arr(value, (3,), path)
+
+        def only(table: Any, allowed: tuple[str, ...], path: str) -> None:
+            """A misspelt key is an error, not a default taken silently (motoin = "planar")."""
+            extra = set(table) - set(allowed) if isinstance(table, dict) else set()
+            if extra:
+                raise RobotFileError(
+                    f"{where}unknown field(s): {', '.join(f'{path}.{k}' for k in sorted(extra))}"
+                    f" (known: {', '.join(allowed)})"
+                )
+
         def positive(value: float, path: str) -> float:
             if value <= 0.0:
                 raise RobotFileError(f"{where}field '{path}' must be > 0, got {value}")
             return value
 
         platform = get(data, "platform", "platform")
+        motion = platform.get("motion", "spatial") if isinstance(platform, dict) else "spatial"
+        if motion not in MOTIONS:
+            raise RobotFileError(
+                f"{where}field 'platform.motion' must be one of {tuple(MOTIONS)}, got {motion!r}"
+            )
+        n_dof = len(MOTIONS[motion])
         cables = get(data, "cables", "cables")
         winch = get(data, "winch", "winch")
         cable_list = get(data, "cable", "cable")
+        only(platform, ("motion", "mass", "center_of_mass", "inertia"), "platform")
+        only(cables, ("k_c", "eta", "f_min", "f_max", "f_ref"), "cables")
+        only(winch, ("radius", "inertia", "friction", "torque_limit"), "winch")
+        if "study" in data:
+            only(data["study"], ("payload_mass",), "study")
         if not isinstance(cable_list, list) or not cable_list:
             raise RobotFileError(f"{where}field 'cable' must be a non-empty array of tables")
         m = len(cable_list)
-        if m <= N_DOF:
+        if m <= n_dof:
             raise RobotFileError(
-                f"{where}field 'cable': a redundantly-constrained CDPR needs m > n = {N_DOF} "
+                f"{where}field 'cable': a redundantly-constrained CDPR needs m > n = {n_dof} "
                 f"cables, got m = {m}"
             )
         a = np.empty((m, 3))
@@ -210,18 +356,25 @@ class Robot:
         axis = np.empty((m, 3))
         for i, c in enumerate(cable_list):
             p = f"cable[{i + 1}]"
-            a[i] = arr(get(c, "a", f"{p}.a"), (3,), f"{p}.a")
-            b[i] = arr(get(c, "b", f"{p}.b"), (3,), f"{p}.b")
+            only(c, ("a", "b", "pulley_radius", "swivel_axis"), p)
+            a[i] = vec3(get(c, "a", f"{p}.a"), f"{p}.a")
+            b[i] = vec3(get(c, "b", f"{p}.b"), f"{p}.b")
             r_p[i] = num(c, "pulley_radius", f"{p}.pulley_radius")
             if r_p[i] < 0.0:
                 raise RobotFileError(f"{where}field '{p}.pulley_radius' must be >= 0")
-            ax = arr(get(c, "swivel_axis", f"{p}.swivel_axis"), (3,), f"{p}.swivel_axis")
+            ax = vec3(get(c, "swivel_axis", f"{p}.swivel_axis"), f"{p}.swivel_axis")
             norm = np.linalg.norm(ax)
             if norm < 1e-12:
                 raise RobotFileError(f"{where}field '{p}.swivel_axis' must be non-zero")
             axis[i] = ax / norm
 
-        inertia = arr(get(platform, "inertia", "platform.inertia"), (3, 3), "platform.inertia")
+        inertia_value = get(platform, "inertia", "platform.inertia")
+        if motion == "planar":
+            # only I_zz acts; the locked axes get I_zz too, so the matrix stays invertible
+            i_zz = num(platform, "inertia", "platform.inertia")
+            inertia = positive(i_zz, "platform.inertia") * np.eye(3)
+        else:
+            inertia = arr(inertia_value, (3, 3), "platform.inertia")
         if not np.allclose(inertia, inertia.T, atol=1e-12) or np.any(
             np.linalg.eigvalsh(inertia) <= 0.0
         ):
@@ -251,6 +404,54 @@ class Robot:
         if friction < 0.0:
             raise RobotFileError(f"{where}field 'winch.friction' must be >= 0, got {friction}")
 
+        home = None
+        if "home" in data:
+            home_table = data["home"]
+            if not isinstance(home_table, dict):
+                raise RobotFileError(f"{where}field 'home' must be a table with a key 'pose'")
+            extra = set(home_table) - {"pose"}
+            if extra:
+                raise RobotFileError(
+                    f"{where}unknown field(s): home.{', home.'.join(sorted(extra))}"
+                )
+            home = arr(get(home_table, "pose", "home.pose"), (n_dof,), "home.pose")
+        points: dict[str, np.ndarray] = {}
+        if "points" in data:
+            if not isinstance(data["points"], dict):
+                raise RobotFileError(f"{where}field 'points' must be a table of name = pose")
+            for key, value in data["points"].items():
+                points[key] = arr(value, (n_dof,), f"points.{key}")
+
+        goal, leaves = None, False
+        profile = {"v_max": 1.0, "a_max": 27.0}  # the paper's motions (Section 4.4)
+        if "trajectory" in data:
+            table = data["trajectory"]
+            if not isinstance(table, dict):
+                raise RobotFileError(f"{where}field 'trajectory' must be a table")
+            only(table, ("goal", "leaves_workspace", "v_max", "a_max"), "trajectory")
+            if "goal" in table:
+                goal = table["goal"]
+                if not isinstance(goal, str):
+                    raise RobotFileError(
+                        f"{where}field 'trajectory.goal' must be a name of [points], got {goal!r}"
+                    )
+            leaves = table.get("leaves_workspace", False)
+            if not isinstance(leaves, bool):
+                raise RobotFileError(
+                    f"{where}field 'trajectory.leaves_workspace' must be true or false, "
+                    f"got {leaves!r}"
+                )
+            for key in ("v_max", "a_max"):
+                if key in table:
+                    profile[key] = positive(
+                        num(table, key, f"trajectory.{key}"), f"trajectory.{key}"
+                    )
+            if goal is not None and goal not in points:
+                raise RobotFileError(
+                    f"{where}field 'trajectory.goal' = {goal!r} is not a name of [points] "
+                    f"({', '.join(points) or 'none given'})"
+                )
+
         name = data.get("name", Path(source).stem)
         extras = {k: data[k] for k in EXTRA_TABLES if k in data}
         unknown = set(data) - {
@@ -261,7 +462,10 @@ class Robot:
             "cables",
             "winch",
             "cable",
+            "home",
+            "points",
             *EXTRA_TABLES,
+            "trajectory",
         }
         if unknown:
             raise RobotFileError(f"{where}unknown field(s): {', '.join(sorted(unknown))}")
@@ -271,9 +475,8 @@ class Robot:
             a=a,
             b=b,
             mass=positive(num(platform, "mass", "platform.mass"), "platform.mass"),
-            center_of_mass=arr(
+            center_of_mass=vec3(
                 get(platform, "center_of_mass", "platform.center_of_mass"),
-                (3,),
                 "platform.center_of_mass",
             ),
             inertia=inertia,
@@ -290,8 +493,15 @@ class Robot:
             ),
             pulley_radius=r_p,
             swivel_axis=axis,
-            gravity=arr(get(data, "gravity", "gravity"), (3,), "gravity"),
+            gravity=vec3(get(data, "gravity", "gravity"), "gravity"),
             cycle_time=positive(num(data, "cycle_time", "cycle_time"), "cycle_time"),
+            motion=motion,
+            home=home,
+            points=points,
+            trajectory_goal=goal,
+            leaves_workspace=leaves,
+            trajectory_v_max=profile["v_max"],
+            trajectory_a_max=profile["a_max"],
             extras=extras,
             source=source,
         )
@@ -299,6 +509,20 @@ class Robot:
     def with_(self, **changes: Any) -> Robot:
         """A copy with some fields replaced (e.g. ``robot.with_(pulley_radius=np.zeros(8))``)."""
         return replace(self, **changes)
+
+    def mass_matrix(self, R: np.ndarray | None = None) -> np.ndarray:
+        """The platform's mass matrix M (6, 6) of Eq. 6 about its origin, in K0, at orientation
+        R (default I): [[m I, -m [c]x], [m [c]x, I_c - m [c]x^2]] with c = R c_p the centre of
+        mass and I_c = R I R^T the inertia about it; kg, kg m, kg m^2."""
+        R = np.eye(3) if R is None else np.asarray(R, dtype=float)
+        m, c = self.mass, R @ self.center_of_mass
+        C = np.array([[0.0, -c[2], c[1]], [c[2], 0.0, -c[0]], [-c[1], c[0], 0.0]])
+        M = np.zeros((6, 6))
+        M[:3, :3] = m * np.eye(3)
+        M[:3, 3:] = -m * C
+        M[3:, :3] = m * C
+        M[3:, 3:] = R @ self.inertia @ R.T - m * C @ C
+        return M
 
     def gravity_wrench(
         self,
@@ -372,6 +596,13 @@ def ipanema_mini() -> Robot:
     the file again.
     """
     return Robot.from_file(IPANEMA_MINI_FILE)
+
+
+def shipped_robot(name: str) -> Robot:
+    """The shipped robot ``name`` (a key of :data:`ROBOT_FILES`); KeyError lists the names."""
+    if name not in ROBOT_FILES:
+        raise KeyError(f"no shipped robot {name!r}; there are: {', '.join(ROBOT_FILES)}")
+    return ipanema_mini() if name == "ipanema_mini" else Robot.from_file(ROBOT_FILES[name])
 
 
 def load_robot(path: str | Path | None = None, *, m: int | None = None) -> Robot:

@@ -254,7 +254,14 @@ def _feasible_rR(
         kin = inverse_kinematics(robot, model=kinematics, r=r, R=R)
     except ValueError:
         return False  # cable model undefined at this pose: not part of any workspace
-    return _feasible_AT(kin.AT, g, robot, method)
+    # the robot's degrees of freedom only (a planar robot: x, y, rotation about z)
+    return _feasible_AT(robot.dof_rows(kin.AT), robot.dof_rows(g), robot, method)
+
+
+def _position(robot: Robot, v: Sequence[float] | np.ndarray) -> np.ndarray:
+    """A position (3,) in K0; a planar robot's may be given as [x, y] (z = 0, its plane)."""
+    v = np.asarray(v, dtype=float)
+    return np.append(v, 0.0) if robot.motion == "planar" and v.shape == (2,) else v
 
 
 def feasible(
@@ -267,7 +274,8 @@ def feasible(
     """Is the pose x wrench-feasible (Eqs. 3, 4) under the platform's weight?
 
     x : pose [r; phi] (6,) with Cardan angles (see :mod:`cdpr.pose`), or a position r (3,) at
-        orientation R = I; m and rad.
+        orientation R = I; m and rad. A planar robot (``robot.motion``): its pose [x, y, theta]
+        (3,), or a position [x, y] (2,) at theta = 0.
     method : "lp" (exact), "closed-form" or "improved-closed-form".
     kinematics : cable model of :func:`cdpr.kinematics.inverse_kinematics` ("point", "pulley").
     mass : platform mass in kg for g = robot.gravity_wrench(R) (default: the robot's).
@@ -278,6 +286,8 @@ def feasible(
     _check_method(method, kinematics)
     robot = _with_mass(robot, mass)
     x = np.asarray(x, dtype=float)
+    if robot.motion == "planar" and x.shape in ((2,), (3,)):
+        x = robot.spatial_pose(x if x.shape == (3,) else np.append(x, 0.0))
     if x.shape == (3,):
         r, R = x.copy(), np.eye(3)
     else:
@@ -289,12 +299,15 @@ def feasible(
 
 
 def _frame_box(robot: Robot) -> tuple[np.ndarray, np.ndarray]:
-    return robot.a.min(axis=0), robot.a.max(axis=0)
+    lo, hi = robot.a.min(axis=0), robot.a.max(axis=0)
+    if robot.motion == "planar":  # the plane z = 0
+        lo[2] = hi[2] = 0.0
+    return lo, hi
 
 
 def _distance_to_box(origin: np.ndarray, e: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
     """Distance along the unit vector e from origin (inside the box) to the box surface."""
-    with np.errstate(divide="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore"):  # e_i = 0 (e.g. z of a planar robot)
         t_hi = np.where(e > 0, (hi - origin) / e, np.inf)
         t_lo = np.where(e < 0, (lo - origin) / e, np.inf)
     return float(min(t_hi.min(), t_lo.min()))
@@ -328,8 +341,8 @@ def line_search(
     if not (step > 0 and tol > 0):
         raise ValueError(f"step and tol must be > 0, got step = {step}, tol = {tol}")
     robot = _with_mass(robot, mass)
-    origin = np.asarray(origin, dtype=float)
-    d = np.asarray(target, dtype=float) - origin
+    origin = _position(robot, origin)
+    d = _position(robot, target) - origin
     norm = float(np.linalg.norm(d))
     if norm == 0.0:
         raise ValueError("target must differ from origin")
@@ -397,15 +410,17 @@ def workspace_volume(
     *,
     connected: bool = True,
 ) -> WorkspaceVolume:
-    """Volume of the wrench-feasible positions (R = I) inside the frame's bounding box.
+    """Volume of the wrench-feasible positions (R = I) inside the frame's bounding box; for a
+    planar robot the area (m^2) of those in its plane z = 0 (theta = 0).
 
-    A cubic grid with spacing ``resolution`` (m), aligned so that r0 = 0 is a grid point, covers
+    A cubic grid with spacing ``resolution`` (m), aligned so that the home position (r0 = 0 for
+    the Mini) is a grid point, covers
     the bounding box of the proximal anchors. Each grid point is a cell of volume resolution^3,
     so grid_volume = (number of feasible points) * resolution^3 (error of the order of the
     surface area times the resolution).
 
     connected : True (default) floods the grid from r0 through face neighbours and so measures
-        the connected part of the workspace that contains r0 (the one the trajectories of Eq. 21
+        the connected part of the workspace that contains home (the one the trajectories of Eq. 21
         run in), testing only it and its one-cell shell; False tests every grid point.
     """
     _check_method(method, kinematics)
@@ -413,15 +428,16 @@ def workspace_volume(
         raise ValueError(f"resolution must be > 0, got {resolution}")
     robot = _with_mass(robot, mass)
     lo, hi = _frame_box(robot)
-    i_lo = np.ceil(lo / resolution - 1e-9).astype(int)
-    i_hi = np.floor(hi / resolution + 1e-9).astype(int)
+    home = robot.spatial_pose(robot.home)[:3]
+    i_lo = np.ceil((lo - home) / resolution - 1e-9).astype(int)
+    i_hi = np.floor((hi - home) / resolution + 1e-9).astype(int)
     shape = tuple(int(v) for v in i_hi - i_lo + 1)
     R = np.eye(3)
     g = robot.gravity_wrench(R)
     state = np.zeros(shape, dtype=np.int8)  # 0 untested, 1 feasible, -1 infeasible
 
     def test(idx: tuple[int, int, int]) -> bool:
-        r = (np.asarray(idx) + i_lo) * resolution
+        r = home + (np.asarray(idx) + i_lo) * resolution
         ok = _feasible_rR(robot, r, R, method, kinematics, g)
         state[idx] = 1 if ok else -1
         return ok
@@ -445,18 +461,19 @@ def workspace_volume(
         for idx in np.ndindex(*shape):
             test(idx)
 
-    points = (np.argwhere(state == 1) + i_lo) * resolution
+    points = home + (np.argwhere(state == 1) + i_lo) * resolution
+    planar = robot.motion == "planar"  # one layer z = 0: areas (m^2), the hull of (x, y)
     hull = None
     hull_volume = 0.0
-    if len(points) >= 4:
+    if len(points) >= (3 if planar else 4):
         try:
-            hull = ConvexHull(points)
+            hull = ConvexHull(points[:, :2] if planar else points)
             hull_volume = float(hull.volume)
         except QhullError:  # all points coplanar
             hull = None
     return WorkspaceVolume(
         points=points,
-        grid_volume=float(len(points) * resolution**3),
+        grid_volume=float(len(points) * resolution ** (2 if planar else 3)),
         hull_volume=hull_volume,
         hull=hull,
         resolution=float(resolution),

@@ -6,7 +6,10 @@ Nothing of this project is imported: build the FMUs first (`cdpr-fcn build`), th
 
 Jacobi at 1 ms, as on a PLC (and as the project's master): every input is set from the outputs
 of the previous communication point, then every FMU steps. The trajectory is the FMU's default
-(r0 -> r3 of Eq. 21 at 1 m/s); the loop's parameters are those of sims/cosim/systems/CdprFcn.ssd.
+(for the IPAnema Mini r0 -> r3 of Eq. 21 at 1 m/s); the loop's parameters are the bindings of
+the build's FMU_DIR/CdprFcn.ssp (read with fmpy's SSD reader). The number of cables m is the
+plant's (its f[1..m] outputs): the same script runs the build of any robot (`cdpr-fcn build
+--robot FILE`).
 """
 
 import argparse
@@ -14,6 +17,7 @@ import tempfile
 
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
+from fmpy.ssp.ssd import read_ssd
 
 p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 p.add_argument("fmu_dir", nargs="?", default="build/fmus")
@@ -42,15 +46,32 @@ def vr(name, var, n):
     return [refs[name][f"{var}[{i}]"] for i in range(1, n + 1)]
 
 
+m = sum(1 for name in refs["Plant"] if name.startswith("f["))  # the robot's cables
+if sum(1 for name in refs["Controller"] if name.startswith("l_cmd[")) != m:
+    raise SystemExit(f"FcnController.fmu and CdprPlant.fmu in {args.fmu_dir} differ in m")
 x_out, x_in = vr("Trajectory", "x_des", 6), vr("Controller", "x_des", 6)
-l_out, l_in = vr("Controller", "l_cmd", 8), vr("Plant", "l_cmd", 8)
-f_out, f_in = vr("Plant", "f", 8), vr("Controller", "f", 8)
-# FCN on with the paper's gains and the derivative filter (CdprFcn.ssd's bindings, the FMU's
-# start values; docs/tuning.md); the plant's Table 2 model errors
-gains = {"K_p": 0.206, "K_i": 14.3, "K_d": 0.0063, "p_scale": 2.0, "T_f": 0.0005}
-ctrl.setReal([refs["Controller"][k] for k in gains], list(gains.values()))
-ctrl.setBoolean([refs["Controller"]["enable_fcn"]], [True])
-plant.setString([refs["Plant"]["preset"]], ["table2"])
+l_out, l_in = vr("Controller", "l_cmd", m), vr("Plant", "l_cmd", m)
+f_out, f_in = vr("Plant", "f", m), vr("Controller", "f", m)
+# the loop's parameter bindings (for the Mini: FCN on with the paper's gains and the derivative
+# filter, docs/tuning.md, and the plant's Table 2 model errors)
+setters = {
+    "Real": "setReal",
+    "Integer": "setInteger",
+    "Boolean": "setBoolean",
+    "String": "setString",
+}
+for element in read_ssd(f"{args.fmu_dir}/CdprFcn.ssp").system.elements:
+    for binding in element.parameterBindings:
+        for parameter_set in binding.parameterValues:
+            for par in parameter_set.parameters:
+                value = {
+                    "Real": float,
+                    "Integer": int,
+                    "Boolean": lambda v: v == "true",
+                    "String": str,
+                }[par.type](par.value)
+                setter = getattr(fmus[element.name], setters[par.type])
+                setter([refs[element.name][par.name]], [value])
 for fmu in fmus.values():
     fmu.setupExperiment(startTime=0.0, stopTime=n_steps * h)
     fmu.enterInitializationMode()

@@ -13,6 +13,11 @@ beta is, like alpha, a force change in nullspace coordinates (N), and turns it i
 shortening that produces it: Delta l = -diag(l) N beta / k_c. The loop is then the negative
 feedback loop Section 3.4 tunes, with the paper's positive gains.
 
+Any robot with m > n cables: A^T above is the robot's structure matrix, its rows
+:attr:`cdpr.Robot.dof_index` of the spatial 6 x m A^T of Eq. 2 (all six for a spatial robot; x,
+y and the rotation c about z, n = 3, for a planar one, whose other rows are zero), so N is
+m x (m - n) and alpha, beta have m - n elements. The pose stays spatial (6,) for every robot.
+
 Compiled kernels (:mod:`cdpr.jit`). Each step of the cycle is a kernel on float64 arrays
 (``*_kernel``); :func:`fcn_cycle_kernel` chains them with :func:`cdpr.kinematics.ik_pose_kernel`
 into one compiled call per cycle. The public functions and classes (:func:`nullspace`,
@@ -45,11 +50,13 @@ __all__ = [
     "length_offsets",
     "FcnController",
     "ControllerOutput",
+    "locked_coordinates_error",
     "PAPER_GAINS",
     "T_F_DEFAULT",
     "nullspace_kernel",
     "procrustes_kernel",
     "nearest_orthogonal_kernel",
+    "polar_newton_schulz_kernel",
     "signed_power_kernel",
     "force_correction_kernel",
     "pid_kernel",
@@ -136,17 +143,25 @@ def nullspace_kernel(AT: np.ndarray, N: np.ndarray) -> None:
         for r in range(m):
             N[r, c] = 0.0
         N[n + c, c] = 1.0
+    # each reflector applied to the k columns side by side: every column's sum runs over r in
+    # index order as before (no number changes), but the k sums proceed in parallel
+    w = np.empty(k)
     for i in range(n - 1, -1, -1):
         if tau[i] == 0.0:
             continue
         for c in range(k):
-            w = N[i, c]
-            for r in range(i + 1, m):
-                w += A[r, i] * N[r, c]
-            t = -tau[i] * w
-            N[i, c] += t
-            for r in range(i + 1, m):
-                N[r, c] += A[r, i] * t
+            w[c] = N[i, c]
+        for r in range(i + 1, m):
+            v_r = A[r, i]
+            for c in range(k):
+                w[c] += v_r * N[r, c]
+        for c in range(k):
+            w[c] = -tau[i] * w[c]
+            N[i, c] += w[c]
+        for r in range(i + 1, m):
+            v_r = A[r, i]
+            for c in range(k):
+                N[r, c] += v_r * w[c]
 
 
 def nullspace(AT: np.ndarray) -> np.ndarray:
@@ -182,18 +197,27 @@ def _column_dot(A: np.ndarray, p: int, B: np.ndarray, q: int) -> float:
     return acc
 
 
+# Sweeps of the one-sided Jacobi SVD (the C core's FCN_JACOBI_MAX_SWEEPS): cyclic Jacobi
+# converges quadratically, a few sweeps reach double precision for k <= 6; the bound keeps the
+# loop bounded.
+JACOBI_MAX_SWEEPS = 60
+
+
 @njit
 def _polar_jacobi(M: np.ndarray, Q: np.ndarray) -> None:
     """Q = U V^T for M = U Sigma V^T (k x k) by one-sided Jacobi (Hestenes) rotations.
 
     The columns of A = M V are rotated pairwise until they are orthogonal (then A = U Sigma);
-    Q = (A Sigma^-1) V^T. Columns of (relatively) zero norm, where M is singular and the polar
-    factor not unique, are completed to an orthonormal set from the unit vectors.
+    Q = (A Sigma^-1) V^T. Columns of (relatively) zero norm (sigma_j <= k eps sigma_max), where
+    M is singular and the polar factor not unique, are completed to an orthonormal set: for each
+    in turn, of the unit vectors e_1 .. e_k orthogonalized (Gram-Schmidt, twice) against the
+    columns so far, the one with the largest remainder (at least 1/sqrt k of it stays), scaled
+    to norm 1. The C core's fcn_polar_jacobi, operation for operation.
     """
     k = M.shape[0]
     A = M.copy()
     V = np.eye(k)
-    for _ in range(100):
+    for _ in range(JACOBI_MAX_SWEEPS):
         rotated = False
         for p in range(k - 1):
             for q in range(p + 1, k):
@@ -203,41 +227,53 @@ def _polar_jacobi(M: np.ndarray, Q: np.ndarray) -> None:
                     continue
                 rotated = True
                 zeta = (a_qq - a_pp) / (2.0 * a_pq)
-                t = 1.0 / (abs(zeta) + math.sqrt(1.0 + zeta * zeta))
-                if zeta < 0.0:
-                    t = -t
+                if abs(zeta) > 1e150:
+                    t = 0.5 / zeta  # zeta^2 would overflow; 1 / (2 zeta) to rounding
+                else:
+                    t = 1.0 / (abs(zeta) + math.sqrt(1.0 + zeta * zeta))
+                    if zeta < 0.0:
+                        t = -t
                 c = 1.0 / math.sqrt(1.0 + t * t)
                 _rotate_columns(A, p, q, c, c * t)
                 _rotate_columns(V, p, q, c, c * t)
         if not rotated:
             break
     norms = np.empty(k)
+    sigma_max = 0.0
     for j in range(k):
         norms[j] = math.sqrt(_column_dot(A, j, A, j))
-    tiny = 1e-12 * norms.max()
+        sigma_max = max(norms[j], sigma_max)
+    tiny = k * 2.220446049250313e-16 * sigma_max
     good = np.zeros(k, dtype=np.bool_)
     for j in range(k):
-        if norms[j] > tiny:
+        if norms[j] > 1e-300 and norms[j] > tiny:
             good[j] = True
             for i in range(k):
                 A[i, j] /= norms[j]
     v = np.empty((k, 1))
+    best = np.empty(k)
     for j in range(k):
-        e = 0
-        while not good[j] and e < k:  # Gram-Schmidt of e_e against the columns so far
+        if good[j]:
+            continue
+        best[:] = 0.0
+        best_norm = -1.0
+        for e in range(k):
             v[:, 0] = 0.0
             v[e, 0] = 1.0
-            for jj in range(k):
-                if good[jj]:
-                    proj = _column_dot(A, jj, v, 0)
-                    for i in range(k):
-                        v[i, 0] -= proj * A[i, jj]
+            for _ in range(2):
+                for c in range(k):
+                    if good[c]:
+                        proj = _column_dot(A, c, v, 0)
+                        for i in range(k):
+                            v[i, 0] -= proj * A[i, c]
             nv = math.sqrt(_column_dot(v, 0, v, 0))
-            if nv > 0.5:
+            if nv > best_norm:
+                best_norm = nv
                 for i in range(k):
-                    A[i, j] = v[i, 0] / nv
-                good[j] = True
-            e += 1
+                    best[i] = v[i, 0]
+        for i in range(k):
+            A[i, j] = best[i] / best_norm
+        good[j] = True
     for i in range(k):
         for j in range(k):
             acc = 0.0
@@ -246,10 +282,125 @@ def _polar_jacobi(M: np.ndarray, Q: np.ndarray) -> None:
             Q[i, j] = acc
 
 
+# The Newton-Schulz polar iteration (:func:`polar_newton_schulz_kernel`) starts only if
+# ||I - M^T M||_F <= 1/2, stops after the update from an E_j with ||E_j||_F <= 1e-8 (both
+# squared here: the kernel compares sums of squares) and gives up after POLAR_MAX_UPDATES
+# updates (6 suffice from the worst start allowed: see the kernel's docstring). The C core
+# (fcn_core.h) has the same constants.
+POLAR_START_TOL2 = 0.25  # (1/2)^2
+POLAR_STOP_TOL2 = 1e-16  # (1e-8)^2
+POLAR_MAX_UPDATES = 8
+
+
+@njit
+def polar_newton_schulz_kernel(M: np.ndarray, Q: np.ndarray, max_updates: int) -> int:
+    """The polar factor Q = U V^T of a near-orthogonal M = U Sigma V^T (k x k) by Newton-Schulz.
+
+    The iteration (Higham, Functions of Matrices, 2008, Sec. 8.3, Eq. 8.20), written as a
+    correction of X_j:
+
+        X_0 = M,   E_j = I - X_j^T X_j,   X_{j+1} = X_j + X_j E_j / 2  (= X_j (3 I - X_j^T X_j) / 2)
+
+    Why it converges to U V^T. With X_j = U Sigma_j V^T, X_j^T X_j = V Sigma_j^2 V^T, so
+    X_{j+1} = U Sigma_j (3 I - Sigma_j^2) / 2 V^T: the singular vectors never change, and each
+    singular value follows sigma <- g(sigma) = sigma (3 - sigma^2) / 2. In terms of the
+    eigenvalues eps_i = 1 - sigma_i^2 of E_j,
+
+        eps_{j+1} = eps_j^2 (3 + eps_j) / 4,
+
+    so for |eps_0| < 1 every eps_j >= 0 after the first update and eps -> 0 quadratically:
+    X_j -> U I V^T = U V^T, the orthogonal matrix nearest to M (also when det M < 0: then a
+    reflection, as the SVD's U V^T). Only k x k products, no square roots, no divisions.
+
+    When it is used (the start rule). Only if ||E_0||_F <= 1/2 (POLAR_START_TOL2 is its
+    square). ||E_0||_2 <= ||E_0||_F, so every sigma_i^2 lies in [1/2, 3/2]: well inside the
+    region of convergence (0, sqrt 3), and M far from singular (the polar factor is unique and
+    well conditioned). In Algorithm 1, M = N~^T N_old of two orthonormal bases, whose singular
+    values are the cosines of the principal angles theta_i between the nullspaces of
+    consecutive cycles: eps_i = sin^2 theta_i and ||E_0||_F^2 = sum_i sin^4 theta_i. The rule
+    accepts a turn of the nullspace by up to 45 deg in one principal angle per cycle, and by
+    up to asin((4 k)^(-1/4)) in all k at once (27 deg for k = 6). Larger jumps (an assigned N
+    far from the new nullspace) and non-finite M (the test is written so that NaN fails it)
+    are left to the caller: 0 is returned.
+
+    When it stops (the stop rule). After the update made from an E_j with ||E_j||_F <= 1e-8
+    (POLAR_STOP_TOL2 = 1e-16 is its square). Then eps_{j+1} <= (3 + 1e-8) / 4 * 1e-16 <
+    0.76e-16, so every singular value of X_{j+1} is within |1 - sqrt(1 - eps)| < 0.38e-16 of 1,
+    below the unit roundoff 1.1e-16: the iteration's truncation error is smaller than the
+    rounding error of the last update (about k u), and another update could not improve it.
+    From the worst start allowed (eps_0 = 1/2) the eps_j are 0.22, 0.039, 1.1e-3, 9.5e-7,
+    6.8e-13: the stop rule holds at E_5, so at most 6 updates; max_updates (POLAR_MAX_UPDATES
+    = 8 from :func:`nearest_orthogonal_kernel`) only bounds the loop. For the small turns of the
+    nullspace between controller cycles: 1 update if ||E_0||_F <= 1e-8, 2 if ||E_0||_F <=
+    1.1e-4, as ||E_1||_F <= (3 + eps_max) / 4 ||E_0||_F^2 <= 1e-8 (sqrt(sum eps^4) <= sum
+    eps^2): a turn by up to 0.6 deg per cycle in one principal angle, 0.6 deg / k^(1/4) in all.
+
+    Parameters
+    ----------
+    M : (k, k) matrix, any k >= 1.
+    Q : (k, k) output: U V^T on success; overwritten (meaningless) if 0 is returned.
+    max_updates : largest number of updates before giving up.
+
+    Returns
+    -------
+    The number of updates made (>= 1), or 0 if M is not near orthogonal (start rule) or the
+    stop rule did not hold within ``max_updates``.
+
+    Operation order (the C core's fcn_polar_newton_schulz repeats it, bit for bit): E's upper
+    triangle column dot products in index order, mirrored; ||E||_F^2 summed over (p, q >= p)
+    in row order, off-diagonal squares doubled; then row i of X_j E_j in index order, added
+    as X_{j+1}[i, q] = X_j[i, q] + 0.5 (X_j E_j)[i, q].
+    """
+    k = M.shape[0]
+    E = np.empty((k, k))
+    r = np.empty(k)
+    for i in range(k):
+        for j in range(k):
+            Q[i, j] = M[i, j]
+    for update in range(1, max_updates + 1):
+        s = 0.0
+        for p in range(k):
+            for q in range(p, k):
+                acc = 0.0
+                for i in range(k):
+                    acc += Q[i, p] * Q[i, q]
+                if p == q:
+                    e = 1.0 - acc
+                    s += e * e
+                else:
+                    e = -acc
+                    ee = e * e
+                    s += ee + ee
+                E[p, q] = e
+                E[q, p] = e
+        if update == 1 and not s <= POLAR_START_TOL2:
+            return 0
+        for i in range(k):
+            for q in range(k):
+                acc = 0.0
+                for p in range(k):
+                    acc += Q[i, p] * E[p, q]
+                r[q] = acc
+            for q in range(k):
+                Q[i, q] += 0.5 * r[q]
+        if s <= POLAR_STOP_TOL2:
+            return update
+    return 0
+
+
 @njit
 def nearest_orthogonal_kernel(M: np.ndarray, Q: np.ndarray) -> None:
-    """Kernel of :func:`nearest_orthogonal` for a square M, into Q."""
-    if M.shape[0] == 2 and M.shape[1] == 2:
+    """Kernel of :func:`nearest_orthogonal` for a square M, into Q.
+
+    k = 1: the sign of M (+1 for M = 0 or NaN); k = 2: closed form; k >= 3: Newton-Schulz
+    (:func:`polar_newton_schulz_kernel`), or the one-sided Jacobi SVD if M is not near
+    orthogonal (or the iteration does not stop in POLAR_MAX_UPDATES updates).
+    """
+    k = M.shape[0]
+    if k == 1:
+        Q[0, 0] = -1.0 if M[0, 0] < 0.0 else 1.0
+        return
+    if k == 2:
         a, b, c, d = M[0, 0], M[0, 1], M[1, 0], M[1, 1]
         if a * d - b * c >= 0.0:
             t = math.atan2(c - b, a + d)
@@ -260,16 +411,20 @@ def nearest_orthogonal_kernel(M: np.ndarray, Q: np.ndarray) -> None:
             ct, st = math.cos(t), math.sin(t)
             Q[0, 0], Q[0, 1], Q[1, 0], Q[1, 1] = ct, st, st, -ct
         return
-    _polar_jacobi(M, Q)
+    if polar_newton_schulz_kernel(M, Q, POLAR_MAX_UPDATES) == 0:
+        _polar_jacobi(M, Q)
 
 
 def nearest_orthogonal(M: np.ndarray) -> np.ndarray:
     """The orthogonal matrix nearest to M in the Frobenius norm: U V^T for M = U Sigma V^T.
 
-    Closed form for 2 x 2 (the IPAnema Mini's m - n = 2): a rotation if det M >= 0, else a
-    reflection, whose angle is read off M directly; otherwise the SVD's factors by one-sided
-    Jacobi rotations (a LAPACK SVD in the kernel cost 5 s of compile time for a path the
-    IPAnema Mini never takes).
+    1 x 1: the sign of M. Closed form for 2 x 2 (the IPAnema Mini's m - n = 2): a rotation if
+    det M >= 0, else a reflection, whose angle is read off M directly. Larger: the
+    Newton-Schulz iteration (:func:`polar_newton_schulz_kernel`: k x k products only, 1 or 2
+    updates for the small rotations between controller cycles) if ||I - M^T M||_F <= 1/2,
+    else (a jump of the nullspace by more than about 45 deg, a general matrix) the SVD's
+    factors by one-sided Jacobi rotations (a LAPACK SVD in the kernel cost 5 s of compile time
+    for a path the IPAnema Mini never takes).
     """
     M = np.ascontiguousarray(M, dtype=np.float64)
     if M.ndim != 2 or M.shape[0] != M.shape[1]:
@@ -570,6 +725,7 @@ def length_offsets(l: np.ndarray, N: np.ndarray, beta: np.ndarray, k_c: float) -
 def fcn_cycle_kernel(
     geo: np.ndarray,
     pulley: bool,
+    dof: np.ndarray,
     par: np.ndarray,
     x_des: np.ndarray,
     f: np.ndarray,
@@ -583,8 +739,12 @@ def fcn_cycle_kernel(
     Parameters
     ----------
     geo, pulley : the robot of :func:`cdpr.kinematics.kinematics_arrays` and the cable model.
+    dof : the robot's degrees of freedom, int64 (n,): the rows of the spatial A^T (6 x m, Eq. 2)
+        that are its structure matrix (:attr:`cdpr.Robot.dof_index`: 0..5 for a spatial robot,
+        (0, 1, 5) for a planar one, whose other rows are zero). Algorithm 1's nullspace
+        (m x (m - n)), Algorithm 2 and Eq. 19 use that n x m matrix.
     par : [f_ref, f_min, f_max (N), p_scale (1/N), k_c (N), enable_fcn (1 or 0)].
-    x_des, f : desired pose (6,) and measured cable forces (m,).
+    x_des, f : desired spatial pose (6,) and measured cable forces (m,).
     state : [N_old (m (m-n), row-major), has N_old, beta (m-n)], updated in place.
     pid_gains, pid_state : :func:`pid_kernel`'s arrays (the state is updated in place).
     out : receives [l_cmd (m), alpha (m-n), beta (m-n), p, f_mean, |alpha|, |beta|].
@@ -593,16 +753,22 @@ def fcn_cycle_kernel(
     -------
     The status of :func:`cdpr.kinematics.ik_kernel`; nothing is updated unless it is IK_OK.
     """
-    n, m = 6, geo.shape[1]
+    n, m = dof.shape[0], geo.shape[1]
     k = m - n
     R = np.empty((3, 3))
-    AT = np.empty((6, m))
+    AT6 = np.empty((6, m))
     RbT = np.empty((3, m))
     wrap = np.empty(m)
     l = out[:m]
-    status = ik_pose_kernel(geo, pulley, x_des, R, l, AT, RbT, wrap)
+    status = ik_pose_kernel(geo, pulley, x_des, R, l, AT6, RbT, wrap)
     if status != IK_OK:
         return status
+    # the structure matrix of the robot: its rows of the spatial A^T (copies: a spatial robot's
+    # A^T is AT6 itself, bit for bit)
+    AT = np.empty((n, m))
+    for r in range(n):
+        for i in range(m):
+            AT[r, i] = AT6[dof[r], i]
     N = state[: m * k].reshape((m, k))
     N_tilde = np.empty((m, k))
     nullspace_kernel(AT, N_tilde)
@@ -634,6 +800,45 @@ def fcn_cycle_kernel(
     return IK_OK
 
 
+POSE_NAMES = ("x", "y", "z", "a", "b", "c")
+"""The coordinates of the spatial pose [r; Cardan angles] (m, rad), as the ports x_des[1..6]."""
+
+
+def locked_coordinates_error(robot: Robot, x_des: np.ndarray, name: str = "x_des") -> str | None:
+    """Why the spatial pose ``x_des`` (6,) is not a pose of ``robot``, or None if it is one.
+
+    A planar robot (:attr:`cdpr.Robot.motion` ``"planar"``) is embedded as spatial: it moves in
+    x, y and rotates by c about z, and its other coordinates (z, a, b) are locked at 0. A
+    desired pose with a locked coordinate other than 0 (or NaN) cannot be reached: the
+    controller would compute cable lengths for a pose the robot cannot take. The message names
+    the first such element as the FMU port ``{name}[i]`` (1-based).
+
+    Parameters
+    ----------
+    robot : the robot.
+    x_des : desired spatial pose [x, y, z (m); a, b, c (rad)], (6,).
+    name : the input's name for the message.
+
+    Returns
+    -------
+    The message, or None (always None for a spatial robot).
+    """
+    dof = robot.dof_index
+    if len(dof) == 6:
+        return None
+    for i in range(6):
+        if i not in dof and not x_des[i] == 0.0:
+            locked = ", ".join(
+                f"{name}[{j + 1}] ({POSE_NAMES[j]})" for j in range(6) if j not in dof
+            )
+            return (
+                f"{name}[{i + 1}] ({POSE_NAMES[i]}) = {float(x_des[i])!r} must be 0: robot "
+                f"{robot.name!r} is {robot.motion} (n = {robot.n} degrees of freedom: "
+                f"{', '.join(POSE_NAMES[j] for j in dof)}); {locked} are locked at 0"
+            )
+    return None
+
+
 class ControllerOutput(NamedTuple):
     """One cycle's outputs: commanded lengths (m), diagnostics (N, or 1 for p)."""
 
@@ -657,6 +862,12 @@ class FcnController:
     The nominal model (``k_c``, force limits, f_ref) defaults to the robot file's; pass other
     values to study a controller whose model is off. One cycle is one call of
     :func:`fcn_cycle_kernel`; ``N`` and ``beta`` return copies of its state and may be assigned.
+
+    Any robot with m > n cables: a spatial one (n = 6) or a planar one (n = 3, moving in x, y
+    and rotating about z), whose structure matrix is the rows :attr:`cdpr.Robot.dof_index` of
+    the spatial A^T; the nullspace N is then m x (m - n), alpha and beta have m - n elements.
+    The pose stays spatial (6,) for every robot; a planar robot's locked coordinates (z, a, b)
+    must be 0 (:func:`locked_coordinates_error`).
     """
 
     f_ref = _Packed("_par", 0)
@@ -702,6 +913,12 @@ class FcnController:
         if not self.f_min < self.f_max:
             raise ValueError(f"need f_min < f_max, got f_min={self.f_min}, f_max={self.f_max}")
         m, k = robot.m, robot.m - robot.n
+        if k < 1:
+            raise ValueError(
+                f"FCN needs a redundantly constrained robot, m > n: robot {robot.name!r} has "
+                f"m = {m} cables for n = {robot.n} degrees of freedom"
+            )
+        self._dof = np.array(robot.dof_index, dtype=np.int64)
         self.pid = Pid(k, self.sample_time, K_p, K_i, K_d, T_f)
         self._state = np.zeros(m * k + 1 + k)
         self._out_len = m + 2 * k + 4
@@ -746,8 +963,17 @@ class FcnController:
     ) -> ControllerOutput:
         """One controller cycle: IK, Algorithm 1, Algorithm 2, PID, Eq. 19 offsets.
 
-        x_des: desired pose [r (m); Cardan angles (rad)]; f: measured cable forces (N); f_ref:
-        force level for this cycle (default: the controller's).
+        Parameters
+        ----------
+        x_des : desired spatial pose [r (m); Cardan angles (rad)], (6,); for a planar robot
+            z, a and b must be 0 (ValueError otherwise, naming the element).
+        f : measured cable forces (m,), N.
+        f_ref : force level for this cycle, N (default: the controller's).
+
+        Returns
+        -------
+        ControllerOutput
+            l_cmd (m,) m, alpha and beta (m - n,) N, p, f_mean N, |alpha| and |beta| N.
         """
         if f_ref is not None:
             self._par[0] = f_ref
@@ -757,10 +983,23 @@ class FcnController:
             raise ValueError(f"pose x must have shape (6,), got {x_des.shape}")
         if f.shape != (self.robot.m,):
             raise ValueError(f"f must have shape ({self.robot.m},), got {f.shape}")
+        if self._dof.shape[0] != 6:
+            problem = locked_coordinates_error(self.robot, x_des)
+            if problem is not None:
+                raise ValueError(f"desired pose {problem}")
         out = np.empty(self._out_len)
         pid = self.pid
         status = fcn_cycle_kernel(
-            self._geo, self._pulley, self._par, x_des, f, self._state, pid._gains, pid._state, out
+            self._geo,
+            self._pulley,
+            self._dof,
+            self._par,
+            x_des,
+            f,
+            self._state,
+            pid._gains,
+            pid._state,
+            out,
         )
         if status != IK_OK:
             raise ik_error(status)

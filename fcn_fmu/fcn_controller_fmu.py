@@ -1,11 +1,15 @@
-"""pythonfmu script of ``FcnController.fmu``; the slave class is ``fcn_fmu.slave.FcnController``.
+"""pythonfmu script of ``FcnController.fmu`` (slave class ``fcn_fmu.slave.FcnController``),
+executed again at every fmi2Instantiate: the class comes from THIS FMU's bundled packages, also
+beside other builds in one process (:mod:`fmu_common.module_sets`: why, the bundled
+``cdpr_fcn_module_sets``, the fallback import in the source tree, ``KEEP_ALIVE``)."""
 
-This file is all pythonfmu bundles as the FMU's script, and pythonfmu 0.7 executes it again at
-every fmi2Instantiate: keeping the class in a package module makes that a cached import (one
-class object per process, not one leaked per instance). See ``fmu_common.KEEP_ALIVE``.
-"""
+try:
+    from cdpr_fcn_module_sets import KEEP_ALIVE, slave_class
+except ModuleNotFoundError as exc:  # the source tree: pythonfmu's builder imports this script
+    if exc.name != "cdpr_fcn_module_sets":
+        raise
+    from fmu_common.module_sets import KEEP_ALIVE, slave_class
 
-import fmu_common
-from fcn_fmu.slave import FcnController  # noqa: F401  (pythonfmu takes the slave class from this namespace)
-
-fmu_common.KEEP_ALIVE.append(globals())
+# pythonfmu takes the class from the module it imported first: bind it there and in the locals
+FcnController = globals()["FcnController"] = slave_class("fcn_fmu.slave", "FcnController")
+KEEP_ALIVE.append(globals())

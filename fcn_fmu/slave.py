@@ -4,7 +4,7 @@ Inputs ``x_des[1..6]`` (desired pose: m, rad), ``f[1..m]`` (measured cable force
 (N). Outputs ``l_cmd[1..m]`` (m), ``alpha[1..m-n]``, ``beta[1..m-n]`` (N), ``p``, ``f_mean``,
 ``alpha_norm``, ``beta_norm``. Parameters ``enable_fcn`` (false: the plain IK controller),
 ``K_p``, ``K_i``, ``K_d``, ``p_scale``, ``f_min``, ``f_max``, ``k_c``, ``kinematics`` ("point" or
-"pulley"), ``robot_file`` (empty: the shipped IPAnema Mini), ``sample_time`` (s), and, after the
+"pulley"), ``robot_file`` (empty: the robot of the build), ``sample_time`` (s), and, after the
 outputs (so that the value references of everything above stay as they were), ``T_f`` (s): the
 time constant of the PID's first-order derivative filter, R(s) = K_p + K_i / s + K_d s / (T_f s
 + 1); T_f = 0 is Eq. 15 exactly. The defaults are the paper's gains (Section 4.1) and
@@ -14,8 +14,17 @@ Timing: the controller is discrete with a fixed sample time. ``fmi2DoStep(t, h)`
 sample times runs n cycles on the inputs set at t; the outputs are then those of the last cycle.
 Any other h is refused with an error that names the sample time.
 
-The interface size m is fixed when the FMU is built (the IPAnema Mini's m = 8); a
-``robot_file`` with another number of cables is refused at initialization.
+Initialization Mode (outputs read before ``fmi2ExitInitializationMode``, see
+:class:`fmu_common.FmuSlave`): ``l_cmd`` is the IK of ``x_des`` (no correction yet), ``p`` and
+``f_mean`` those of the measured ``f`` (Eqs. 12, 20), ``alpha``, ``beta`` and their norms 0;
+the same values the outputs have after initialization, before the first cycle.
+
+The interface is sized when the FMU is built, from the robot of the build
+(:func:`fmu_common.built_robot`; the shipped IPAnema Mini, m = 8, n = 6, by default): m cables,
+k = m - n nullspace coordinates (alpha, beta). The pose stays spatial for every robot:
+``x_des[1..6]`` = [x, y, z, a, b, c]; a planar robot (n = 3) moves in x, y and c, and a desired
+pose with z, a or b other than 0 is refused (fmi2Error naming the element). A ``robot_file``
+with another m or n than the build's robot is refused at initialization.
 """
 
 from __future__ import annotations
@@ -25,15 +34,13 @@ from typing import Any
 import numpy as np
 from pythonfmu import DefaultExperiment
 
-from cdpr import check_model, inverse_kinematics, ipanema_mini, load_robot
-from fcn_fmu.algorithm import PAPER_GAINS, T_F_DEFAULT
+from cdpr import RobotFileError, check_model, inverse_kinematics, load_robot
+from cdpr.forces import home_pretension, violation_p
+from fcn_fmu.algorithm import PAPER_GAINS, T_F_DEFAULT, locked_coordinates_error
 from fcn_fmu.algorithm import FcnController as FcnAlgorithm
-from fmu_common import FmuSlave
+from fmu_common import FmuSlave, built_robot
 
 POSE_UNITS = ("m", "m", "m", "rad", "rad", "rad")
-_NOMINAL = ipanema_mini()
-M = _NOMINAL.m
-N_NULL = _NOMINAL.m - _NOMINAL.n
 
 
 class FcnController(FmuSlave):
@@ -42,10 +49,21 @@ class FcnController(FmuSlave):
     description = "IK controller with nullspace force correction (FCN) for a CDPR"
     # hosts such as fmpy.simulate_fmu take their communication step from here
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=0.001)
+    initial_dependencies = {
+        "l_cmd": ("x_des", "kinematics", "robot_file"),
+        "alpha": (),
+        "beta": (),
+        "p": ("f", "f_min", "f_max", "p_scale"),
+        "f_mean": ("f",),
+        "alpha_norm": (),
+        "beta_norm": (),
+    }
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
-        robot = _NOMINAL
+        # the robot of the build sizes the interface: m cables, k = m - n nullspace coordinates
+        robot = self._built = built_robot()
+        m, k = robot.m, robot.m - robot.n
         self.add_parameter("enable_fcn", True, description="false: plain inverse kinematics (IK)")
         self.add_parameter("K_p", PAPER_GAINS["K_p"], description="PID proportional gain (Eq. 15)")
         self.add_parameter(
@@ -64,25 +82,31 @@ class FcnController(FmuSlave):
         )
         self.add_parameter("kinematics", "pulley", description="kinematic model: point or pulley")
         self.add_parameter(
-            "robot_file", "", description="robot TOML file; empty: the shipped IPAnema Mini"
+            "robot_file", "", description="robot TOML file; empty: the robot of the build"
         )
         # the instance attribute shadows FmuSlave.sample_time, so check_sample_time uses it
         self.add_parameter(
             "sample_time", robot.cycle_time, unit="s", description="controller cycle time"
         )
-        self.add_vector_input("x_des", np.zeros(6), unit=POSE_UNITS, description="desired pose")
+        # start values of the inputs as the loop starts: at home, with the forces the plant is
+        # calibrated to there (a master that feeds start values before the first exchange then
+        # feeds what the trajectory and the plant give)
         self.add_vector_input(
-            "f", np.full(M, robot.f_ref), unit="N", description="measured cable forces"
+            "x_des", robot.spatial_pose(robot.home), unit=POSE_UNITS, description="desired pose"
         )
+        # rounded as pythonfmu writes a Real start ("%.16g"), so that the value after
+        # instantiation is the modelDescription's
+        f_home = [float(f"{v:.16g}") for v in home_pretension(robot)]
+        self.add_vector_input("f", f_home, unit="N", description="measured cable forces")
         self.add_input("f_ref", robot.f_ref, unit="N", description="desired force level (Eq. 9)")
         self.add_vector_output(
-            "l_cmd", np.zeros(M), unit="m", description="commanded cable lengths l + Delta l"
+            "l_cmd", np.zeros(m), unit="m", description="commanded cable lengths l + Delta l"
         )
         self.add_vector_output(
-            "alpha", np.zeros(N_NULL), unit="N", description="desired nullspace force change"
+            "alpha", np.zeros(k), unit="N", description="desired nullspace force change"
         )
         self.add_vector_output(
-            "beta", np.zeros(N_NULL), unit="N", description="PID output in the nullspace"
+            "beta", np.zeros(k), unit="N", description="PID output in the nullspace"
         )
         self.add_output("p", 1.0, description="force limit violation measure (Eq. 12)")
         self.add_output("f_mean", robot.f_ref, unit="N", description="mean cable force (Eq. 20)")
@@ -93,11 +117,51 @@ class FcnController(FmuSlave):
             "T_f", T_F_DEFAULT, unit="s", description="PID derivative filter time constant"
         )
         self.algorithm: FcnAlgorithm | None = None
+        self._robot: tuple[str, Any] | None = None  # (robot_file, its robot)
+        self._ik: tuple[tuple, np.ndarray] | None = None  # (robot_file, kinematics, x_des), l
+
+    def _load_robot(self) -> Any:
+        """The robot of the ``robot_file`` parameter (read once per file name): the robot of the
+        build if empty, else a file whose robot has the build's m and n (the interface's sizes
+        and the pose's locked coordinates are the build's)."""
+        if self._robot is None or self._robot[0] != self.robot_file:
+            built = self._built
+            robot = load_robot(self.robot_file, m=built.m) if self.robot_file else built
+            if robot.dof_index != built.dof_index:
+                raise RobotFileError(
+                    f"robot_file {self.robot_file!r} is a {robot.motion} robot (n = {robot.n}); "
+                    f"this interface is built for a {built.motion} one (n = {built.n})"
+                )
+            self._robot = (self.robot_file, robot)
+        return self._robot[1]
+
+    def _check_pose(self, robot: Any) -> None:
+        """Refuse a desired pose with a locked coordinate other than 0 (a planar robot)."""
+        problem = locked_coordinates_error(robot, self.x_des, "x_des")
+        if problem is not None:
+            raise ValueError(f"input {problem}")
+
+    def initial_outputs(self) -> None:
+        """The outputs before the first cycle: the IK lengths of x_des (solved again only when
+        x_des, the kinematics or the robot changed), p and f_mean of the measured f."""
+        check_model(self.kinematics, "parameter kinematics")
+        key = (self.robot_file, self.kinematics, self.x_des.tobytes())
+        if self._ik is None or self._ik[0] != key:
+            robot = self._load_robot()
+            self._check_pose(robot)
+            self._ik = (key, inverse_kinematics(robot, self.x_des, self.kinematics).l)
+        self.l_cmd[:] = self._ik[1]
+        self.alpha[:] = 0.0
+        self.beta[:] = 0.0
+        self.alpha_norm = self.beta_norm = 0.0
+        self.p = float(violation_p(self.f, self.f_min, self.f_max, self.p_scale))
+        self.f_mean = float(np.mean(self.f))
 
     def initialize(self, start_time: float) -> None:
-        """Build the controller from the final parameters; output the IK lengths of x_des."""
+        """Build the controller from the final parameters; the outputs of
+        :meth:`initial_outputs` (the IK lengths of x_des)."""
         check_model(self.kinematics, "parameter kinematics")
-        robot = load_robot(self.robot_file, m=M)
+        robot = self._load_robot()
         if not self.sample_time > 0.0:
             raise ValueError(f"parameter sample_time must be > 0, got {self.sample_time}")
         if not self.T_f >= 0.0:  # also catches NaN
@@ -117,8 +181,7 @@ class FcnController(FmuSlave):
             sample_time=self.sample_time,
             T_f=float(self.T_f),
         )
-        self.l_cmd[:] = inverse_kinematics(robot, self.x_des, self.kinematics).l
-        self.f_mean = float(np.mean(self.f))
+        self.initial_outputs()
 
     def step(self, current_time: float, step_size: float) -> None:
         """Run the controller cycles that fit in the communication step."""

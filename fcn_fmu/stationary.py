@@ -33,7 +33,7 @@ from cdpr.forces import limit_violation
 
 from .algorithm import nullspace
 
-__all__ = ["StationaryState", "stationary_forces"]
+__all__ = ["StationaryState", "stationary_forces", "GAMMA_RTOL", "P_XTOL", "PHI_RTOL", "RANK_RTOL"]
 
 
 class StationaryState(NamedTuple):
@@ -44,12 +44,32 @@ class StationaryState(NamedTuple):
     f_mean: float
 
 
+# Stopping rules (the bounds of tests/fcn_fmu/test_stationary_forces.py follow from them).
+# Newton's method on gamma stops after a step of at most GAMMA_RTOL * max|f^| (N): it converges
+# quadratically there, so the step left over is far smaller still. 1e-12 is about 10^4 times the
+# rounding of f = f0 + N gamma itself (a few eps * max|f|, eps = 2.2e-16), so the rule is reached
+# unless the Hessian's condition number exceeds ~10^3, where rounding, not the rule, is the limit.
+GAMMA_RTOL = 1e-12
+# Brent's method on p: |p - p*| <= P_XTOL + 4 eps p (scipy's brentq with rtol = 4 eps), a few
+# hundred ulps of p, so p's own error adds to the forces' only ||df/dp|| * 1e-13 N.
+P_XTOL = 1e-13
+# The line search compares phi before and after a step only while the predicted decrease
+# (Newton decrement^2, lambda^2 = -grad phi . step) exceeds PHI_RTOL * phi: phi's rounding is about
+# m (p + 2) eps * phi, so smaller decreases cannot be seen and the full Newton step is taken (that
+# close to the minimum, lambda^2 <= 1e-10 * phi means |step| ~ 1e-5 max|f^|, the quadratic phase).
+PHI_RTOL = 1e-10
+# A^T counts as rank deficient when its smallest singular value is at most RANK_RTOL times its
+# largest, as the native controller's FCN_RANK_TOL (fcn_fmu/native/src/fcn_core.h): zero rows
+# give exactly 0; over the IPAnema Mini's workspace the ratio stays above 1e-2.
+RANK_RTOL = 1e-12
+
+
 def _minimizer(
     f0: np.ndarray, N: np.ndarray, f_ref: float, p: float, gamma: np.ndarray
 ) -> np.ndarray:
     """argmin over gamma of sum |f0 + N gamma - f_ref|^(p+1), from ``gamma`` (updated in place):
-    Newton's method with a backtracking line search (phi is convex); the forces scaled by
-    max |f^| against overflow."""
+    Newton's method with a backtracking (Armijo) line search (phi is convex), stopped after a
+    step of at most GAMMA_RTOL * max|f^|; the forces scaled by max |f^| against overflow."""
 
     def phi(g: np.ndarray, scale: float) -> float:
         return float(np.sum(np.abs((f0 + N @ g - f_ref) / scale) ** (p + 1.0)))
@@ -58,15 +78,17 @@ def _minimizer(
         f_hat = f0 + N @ gamma - f_ref
         scale = max(float(np.max(np.abs(f_hat))), 1e-300)
         x = f_hat / scale
-        grad = N.T @ (np.sign(x) * np.abs(x) ** p)
+        grad = N.T @ (np.sign(x) * np.abs(x) ** p)  # grad phi * scale / (p + 1)
         hess = N.T @ (p * np.abs(x)[:, None] ** (p - 1.0) * N) + 1e-14 * np.eye(N.shape[1])
         step = -np.linalg.solve(hess, grad) * scale
-        if np.max(np.abs(step)) < 1e-10:  # N: far below any force resolution
-            break
         t, phi0 = 1.0, phi(gamma, scale)
-        while t > 1e-8 and phi(gamma + t * step, scale) > phi0:
-            t *= 0.5
+        decrease = -(p + 1.0) * float(grad @ step) / scale  # lambda^2 >= 0 (hess is SPD)
+        if decrease > PHI_RTOL * phi0:
+            while t > 1e-8 and phi(gamma + t * step, scale) > phi0 - 1e-4 * t * decrease:
+                t *= 0.5
         gamma += t * step
+        if t * np.max(np.abs(step)) <= GAMMA_RTOL * scale:
+            break
     return f0 + N @ gamma
 
 
@@ -82,8 +104,10 @@ def stationary_forces(
 
     Parameters
     ----------
-    AT : (6, m) structure matrix A^T at the pose (Eq. 2).
-    g : (6,) platform wrench, N and N m (A^T f + g = 0; e.g. :meth:`cdpr.Robot.gravity_wrench`).
+    AT : (n, m) structure matrix A^T at the pose (Eq. 2): the robot's rows of the spatial A^T
+        (:meth:`cdpr.Robot.dof_rows`; n = 6, or 3 for a planar robot, whose spatial A^T has
+        zero rows), m > n and of rank n.
+    g : (n,) platform wrench, N and N m (A^T f + g = 0; e.g. :meth:`cdpr.Robot.gravity_wrench`).
     f_ref, f_min, f_max : force level and limits, N (Eqs. 4, 9).
     p_scale : slope of Eq. 12, 1/N.
 
@@ -96,11 +120,25 @@ def stationary_forces(
     """
     AT = np.asarray(AT, dtype=float)
     g = np.asarray(g, dtype=float)
-    if AT.ndim != 2 or AT.shape[0] != 6 or g.shape != (6,):
-        raise ValueError(f"need A^T of shape (6, m) and g of shape (6,), got {AT.shape}, {g.shape}")
+    if AT.ndim != 2 or g.shape != (AT.shape[0],):  # n = 6 (spatial) or 3 (planar) rows
+        raise ValueError(f"need A^T of shape (n, m) and g of shape (n,), got {AT.shape}, {g.shape}")
+    n, m = AT.shape
+    if m <= n:
+        raise ValueError(f"A^T must have more columns (cables) than rows, got shape {AT.shape}")
+    # rank n: a spatial A^T of a planar robot (zero rows z, a, b) has rank 3 and a nullspace of
+    # dimension m - 3, not m - 6; the QR basis of nullspace() would be wrong, so refuse it.
+    # RANK_RTOL: a singular value below it relative to the largest is rounding of zero
+    # (Eq. 2's entries are O(1) to O(|b|), computed to a few eps).
+    sigma = np.linalg.svd(AT, compute_uv=False)
+    if not sigma[-1] > RANK_RTOL * sigma[0]:
+        raise ValueError(
+            f"A^T ({n} x {m}) has rank < {n} (smallest singular value {sigma[-1]:.3g}, largest "
+            f"{sigma[0]:.3g}): pass the robot's rows of the spatial A^T (Robot.dof_rows, 3 rows "
+            "for a planar robot), or the pose is singular"
+        )
     f0, *_ = np.linalg.lstsq(AT, -g, rcond=None)
     if np.max(np.abs(AT @ f0 + g)) > 1e-9 * max(1.0, float(np.max(np.abs(g)))):
-        raise ValueError("no cable forces balance g at this pose (A^T has rank < 6)")
+        raise ValueError("no cable forces balance g at this pose (A^T has rank < n)")
     N = nullspace(AT)
     gamma = np.zeros(N.shape[1])  # warm start: Brent's method asks for nearby p
 
@@ -117,6 +155,6 @@ def stationary_forces(
             if p_hi > 1e4:
                 raise ValueError(f"no consistent p of Eq. 12 below {p_hi:g}")
             p_hi *= 2.0
-        p = brentq(lambda q: p_of(q) - q, 1.0, p_hi, xtol=1e-10)
+        p = brentq(lambda q: p_of(q) - q, 1.0, p_hi, xtol=P_XTOL, rtol=4.0 * np.finfo(float).eps)
     f = _minimizer(f0, N, f_ref, p, gamma)
     return StationaryState(f, float(p), float(np.mean(f)))

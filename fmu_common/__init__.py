@@ -7,9 +7,12 @@ and FMU state handling behave the same everywhere. :mod:`fmu_common.model_descri
 build (``sims/cosim/build.py``) and is not needed at run time.
 
 This package is bundled into each FMU's ``resources/`` folder; it must only import the standard
-library, numpy and pythonfmu.
+library, numpy and pythonfmu at import time (:mod:`fmu_common.built_robot` imports ``cdpr`` when
+called). :func:`built_robot` is the robot the FMU was built for.
 """
 
+from .built_robot import BUILD_ROBOT_ENV, BUILT_ROBOT_FILE, built_robot, built_robot_path
+from .module_sets import KEEP_ALIVE  # the slave scripts' namespaces (see there)
 from .slave import (
     ERROR_CODE_ERROR,
     ERROR_CODE_OK,
@@ -22,6 +25,11 @@ from .slave import (
 )
 
 __all__ = [
+    "BUILD_ROBOT_ENV",
+    "BUILT_ROBOT_FILE",
+    "built_robot",
+    "built_robot_path",
+    "KEEP_ALIVE",
     "ERROR_CODE_ERROR",
     "ERROR_CODE_OK",
     "ERROR_CODE_STEP_REJECTED",
@@ -31,9 +39,3 @@ __all__ = [
     "StepRejected",
     "check_finite",
 ]
-
-# pythonfmu 0.7 executes the FMU's script in its module namespace at every fmi2Instantiate and
-# then drops one reference to that module dict, which it only borrowed: after enough instances the
-# dict is freed and the interpreter corrupted. Each script appends its globals() here at every
-# execution, which gives that reference back (8 bytes per instance).
-KEEP_ALIVE: list[dict] = []

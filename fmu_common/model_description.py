@@ -6,7 +6,8 @@ pythonfmu 0.7.0 writes a model description that ``fmpy validate`` rejects or tha
   default to ``continuous`` (illegal for non-Real types) and parameters too (parameters must be
   ``fixed`` or ``tunable``);
 * no ``initial`` attribute unless passed (left to the importer's defaults);
-* ``ModelStructure`` has ``Outputs`` but no ``InitialUnknowns``;
+* ``ModelStructure`` has ``Outputs`` but no ``InitialUnknowns`` (the project's slaves add them,
+  with their dependencies, in :meth:`fmu_common.FmuSlave.to_xml`; they are kept);
 * no ``UnitDefinitions`` for the units our Real variables carry;
 * ``variableNamingConvention="structured"`` always, and the capability flags as given at build.
 
@@ -19,7 +20,12 @@ from __future__ import annotations
 
 import xml.etree.ElementTree as ET
 
-__all__ = ["ModelDescriptionError", "fix_model_description", "LEGAL_COMBINATIONS"]
+__all__ = [
+    "ModelDescriptionError",
+    "fix_model_description",
+    "initial_dependencies",
+    "LEGAL_COMBINATIONS",
+]
 
 
 class ModelDescriptionError(ValueError):
@@ -73,6 +79,34 @@ def _default_variability(causality: str, type_tag: str) -> str:
     return "continuous" if type_tag == "Real" else "discrete"
 
 
+def _declared_dependencies(root: ET.Element) -> dict[int, list[int]]:
+    """``{index: [known indices]}`` of the InitialUnknowns that carry a dependencies attribute."""
+    declared: dict[int, list[int]] = {}
+    for unknown in root.findall("ModelStructure/InitialUnknowns/Unknown"):
+        text = unknown.get("dependencies")
+        if text is None:
+            continue
+        try:
+            declared[int(unknown.get("index", ""))] = [int(t) for t in text.split()]
+        except ValueError:
+            raise ModelDescriptionError(
+                f"InitialUnknowns: unreadable Unknown index={unknown.get('index')!r} "
+                f"dependencies={text!r}"
+            ) from None
+    return declared
+
+
+def initial_dependencies(xml: bytes) -> dict[str, list[str]]:
+    """The InitialUnknowns of a model description by name: ``{unknown: [known names]}``; an
+    unknown without a dependencies attribute (depends on every known) is left out."""
+    root = ET.fromstring(xml)
+    names = [sv.get("name", "") for sv in root.findall("ModelVariables/ScalarVariable")]
+    return {
+        names[index - 1]: [names[i - 1] for i in deps]
+        for index, deps in _declared_dependencies(root).items()
+    }
+
+
 def fix_model_description(
     xml: bytes,
     *,
@@ -90,8 +124,10 @@ def fix_model_description(
     if variables is None:
         raise ModelDescriptionError("no ModelVariables element")
 
+    declared = _declared_dependencies(root)
     outputs: list[int] = []
     initial_unknowns: list[int] = []
+    knowns: set[int] = set()
     units: list[str] = []
     structured = False
     for index, sv in enumerate(variables.findall("ScalarVariable"), start=1):
@@ -131,6 +167,8 @@ def fix_model_description(
         unit = type_node.get("unit") if type_node.tag == "Real" else None
         if unit and unit not in units:
             units.append(unit)
+        if causality == "input" or (causality == "parameter" and initial == "exact"):
+            knowns.add(index)
         if causality == "output":
             outputs.append(index)
             if initial in ("approx", "calculated"):
@@ -138,8 +176,21 @@ def fix_model_description(
         elif causality == "calculatedParameter":
             initial_unknowns.append(index)
 
-    # ModelStructure: rebuilt from scratch. Without a "dependencies" attribute an unknown
-    # depends on all knowns, which is always correct (if conservative).
+    # ModelStructure: rebuilt from scratch, with the dependencies the slave declared for its
+    # initial unknowns. Without a "dependencies" attribute an unknown depends on all knowns,
+    # which is always correct (if conservative).
+    for index, deps in declared.items():
+        if index not in initial_unknowns:
+            raise ModelDescriptionError(
+                f"InitialUnknowns: variable {index} has declared dependencies but is not an "
+                "initial unknown (an output or calculated parameter with initial calculated/approx)"
+            )
+        bad = [i for i in deps if i not in knowns]
+        if bad:
+            raise ModelDescriptionError(
+                f"InitialUnknowns: variable {index} depends on {bad}, which are not inputs or "
+                "exact parameters"
+            )
     old = root.find("ModelStructure")
     if old is not None:
         root.remove(old)
@@ -151,7 +202,9 @@ def fix_model_description(
     if initial_unknowns:
         node = ET.SubElement(structure, "InitialUnknowns")
         for i in initial_unknowns:
-            ET.SubElement(node, "Unknown", index=str(i))
+            unknown = ET.SubElement(node, "Unknown", index=str(i))
+            if i in declared:
+                unknown.set("dependencies", " ".join(str(d) for d in declared[i]))
 
     # UnitDefinitions go right after the CoSimulation element (schema order).
     old_units = root.find("UnitDefinitions")

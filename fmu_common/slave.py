@@ -68,9 +68,9 @@ import os
 import pickle
 import sys
 import traceback
-from collections.abc import Callable, Sequence
-from typing import Any
-from xml.etree.ElementTree import Element
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any, ClassVar
+from xml.etree.ElementTree import Element, SubElement
 
 import numpy as np
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
@@ -174,11 +174,32 @@ class FmuSlave(Fmi2Slave):
         logger only when the host enabled debug logging (``loggingOn``), so an error would
         otherwise go unseen. The environment variable ``FMU_COMMON_ECHO_ERRORS=0`` turns the
         echo off for every instance (for hosts that report the logged messages themselves).
+    ``initial_dependencies``
+        the ``ModelStructure/InitialUnknowns`` dependencies: ``{output: (known, ...)}`` with
+        variable names (a vector's base name ``"l_cmd"`` stands for all its elements
+        ``l_cmd[1]``.., an element name for itself); the knowns are inputs and parameters. Every
+        output must be listed; ``()`` means "from no known" (a constant at initialization).
+        None (the default): no ``dependencies`` attribute, i.e. every initial unknown depends on
+        every known (always correct, if conservative). A slave whose interface is only known at
+        instantiation overrides :meth:`initial_output_dependencies` instead.
+
+    Initialization Mode (between ``fmi2EnterInitializationMode`` and
+    ``fmi2ExitInitializationMode``): a master may read outputs there and expects them computed
+    from the parameters and inputs set so far (FMI 2.0, InitialUnknowns). Every setter called in
+    that mode marks the outputs dirty (as does entering the mode); a getter that asks for an
+    output while they are dirty first runs :meth:`initial_outputs` under the error guard. So the
+    outputs are computed when a master asks for them, not on entering the mode: a master that
+    never reads them there (the project's own, ``sims.cosim.master``) pays nothing, and a
+    parameter the master sets after entering is taken into account. If the hook fails, the
+    instance enters the sticky error state (logged as any other error), the Real outputs read
+    NaN, never a stale or zero value, and ``_error_code`` turns 1 during that getter call, which
+    is how the FMI shim can tell that the getter itself failed.
     """
 
     sample_time: float | None = None
     check_inputs_finite: bool = True
     echo_errors_to_stderr: bool = True
+    initial_dependencies: ClassVar[Mapping[str, Sequence[str]] | None] = None
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
@@ -193,6 +214,9 @@ class FmuSlave(Fmi2Slave):
         self._real_inputs: list[tuple[str, Callable[[], Any]]] = []
         self._real_access: tuple[dict, dict] | None = None
         self._released = False
+        self.in_initialization_mode = False  # between fmi2Enter- and fmi2ExitInitializationMode
+        self._initial_dirty = True  # a setter ran since initial_outputs last computed them
+        self._output_vrs: frozenset[int] | None = None
         # Registered first, so it has value reference 0; the build records it for the shim anyway.
         self._error_code_vr = len(self.vars)
         self.register_variable(
@@ -215,6 +239,22 @@ class FmuSlave(Fmi2Slave):
 
         Compute the outputs for ``start_time`` here and validate parameters (raise ValueError).
         """
+
+    def initial_outputs(self) -> None:
+        """Initialization Mode: compute the outputs from the parameters and inputs set so far.
+
+        Called when a master reads an output in Initialization Mode after a setter ran (or for
+        the first time since entering it); raise ValueError for values that cannot give outputs.
+        It may be called many times (a master's fixed-point iteration): an implementation skips
+        expensive work when nothing it depends on changed since its last call. The outputs must
+        depend on the knowns declared in :attr:`initial_dependencies` only. Default: nothing
+        (the outputs keep their start values).
+        """
+
+    def initial_output_dependencies(self) -> Mapping[str, Sequence[str]] | None:
+        """The InitialUnknowns dependencies written at build time (default:
+        :attr:`initial_dependencies`; see there)."""
+        return self.initial_dependencies
 
     def step(self, current_time: float, step_size: float) -> None:
         """Advance from ``current_time`` to ``current_time + step_size``; raise on failure."""
@@ -497,9 +537,41 @@ class FmuSlave(Fmi2Slave):
         self.stop_time = None if stop_time is None else float(stop_time)
         self.time = self.start_time
 
+    def enter_initialization_mode(self) -> None:
+        """Initialization Mode begins: the outputs are computed at the first read of one."""
+        self.in_initialization_mode = True
+        self._initial_dirty = True
+
     def exit_initialization_mode(self) -> None:
         """Run :meth:`initialize` under the error guard."""
+        self.in_initialization_mode = False
         self._guarded("fmi2ExitInitializationMode", self._initialize)
+
+    def _refresh_initial_outputs(self, vrs: Sequence[int], what: str) -> None:
+        """In Initialization Mode: run :meth:`initial_outputs` if an output in ``vrs`` is asked
+        for and a setter ran since the last run (never raises: see the class docstring)."""
+        if not self._initial_dirty or self.error is not None:
+            return
+        outputs = self._output_vrs
+        if outputs is None:
+            outputs = self._output_vrs = frozenset(
+                vr for vr, v in self.vars.items() if v.causality == Fmi2Causality.output
+            )
+        if not any(vr in outputs for vr in vrs):
+            return
+        self._initial_dirty = False
+        if not self._guarded(f"{what} in Initialization Mode", self._initial_outputs):
+            for vr in outputs:  # no output value may look valid after the failure
+                var = self.vars[vr]
+                if isinstance(var, Real) and var.setter is not None:
+                    try:
+                        var.setter(math.nan)
+                    except Exception:  # an output bound to something that refuses NaN
+                        pass
+
+    def _initial_outputs(self) -> None:
+        self._check_inputs()
+        self.initial_outputs()
 
     def _initialize(self) -> None:
         self._check_inputs()
@@ -565,14 +637,35 @@ class FmuSlave(Fmi2Slave):
 
         An unknown or non-Real reference takes pythonfmu's own path and its error.
         """
+        if self.in_initialization_mode:
+            self._refresh_initial_outputs(vrs, "fmi2GetReal")
         getters = self._real_accessors()[0]
         try:
             return [float(getters[vr]()) for vr in vrs]
         except KeyError:
             return super().get_real(vrs)
 
+    def get_integer(self, vrs: list[int]) -> list[int]:
+        """pythonfmu's getter; in Initialization Mode the outputs are computed first."""
+        if self.in_initialization_mode:
+            self._refresh_initial_outputs(vrs, "fmi2GetInteger")
+        return super().get_integer(vrs)
+
+    def get_boolean(self, vrs: list[int]) -> list[bool]:
+        """pythonfmu's getter; in Initialization Mode the outputs are computed first."""
+        if self.in_initialization_mode:
+            self._refresh_initial_outputs(vrs, "fmi2GetBoolean")
+        return super().get_boolean(vrs)
+
+    def get_string(self, vrs: list[int]) -> list[str]:
+        """pythonfmu's getter; in Initialization Mode the outputs are computed first."""
+        if self.in_initialization_mode:
+            self._refresh_initial_outputs(vrs, "fmi2GetString")
+        return super().get_string(vrs)
+
     def set_real(self, vrs: list[int], values: list[float]) -> None:
         """pythonfmu's setter under the error guard (an exception here would be fatal)."""
+        self._initial_dirty |= self.in_initialization_mode
         setters = self._real_accessors()[1]
         try:
             for vr, value in zip(vrs, values, strict=True):
@@ -592,15 +685,82 @@ class FmuSlave(Fmi2Slave):
                 except Exception:  # the instance is being freed: nobody to tell
                     pass
             return
+        self._initial_dirty |= self.in_initialization_mode
         self._guarded("fmi2SetInteger", super().set_integer, vrs, values)
 
     def set_boolean(self, vrs: list[int], values: list[bool]) -> None:
         """pythonfmu's setter under the error guard (an exception here would be fatal)."""
+        self._initial_dirty |= self.in_initialization_mode
         self._guarded("fmi2SetBoolean", super().set_boolean, vrs, values)
 
     def set_string(self, vrs: list[int], values: list[str]) -> None:
         """pythonfmu's setter under the error guard (an exception here would be fatal)."""
+        self._initial_dirty |= self.in_initialization_mode
         self._guarded("fmi2SetString", super().set_string, vrs, values)
+
+    # --- model description ---------------------------------------------------------------
+
+    def to_xml(self, model_options: dict[str, str] | None = None) -> Element:
+        """pythonfmu's model description plus ``ModelStructure/InitialUnknowns`` with the
+        dependencies of :meth:`initial_output_dependencies` (kept by
+        :func:`fmu_common.model_description.fix_model_description`)."""
+        root = super().to_xml({} if model_options is None else model_options)
+        deps = self.initial_output_dependencies()
+        if deps is None:
+            return root
+        structure = root.find("ModelStructure")
+        node = SubElement(structure, "InitialUnknowns")
+        for vr, known in self.initial_dependency_indices(deps).items():
+            text = " ".join(str(i) for i in known)
+            SubElement(node, "Unknown", index=str(vr + 1), dependencies=text)
+        return root
+
+    def initial_dependency_indices(self, deps: Mapping[str, Sequence[str]]) -> dict[int, list[int]]:
+        """``{output vr: [1-based indices of its knowns]}`` of a dependency table by names
+        (see :attr:`initial_dependencies`); raises ValueError for an unknown name, a known that
+        is not an input or parameter, or an output left out."""
+        by_name: dict[str, list[int]] = {}
+        for vr, var in self.vars.items():
+            by_name.setdefault(var.name, []).append(vr)
+            base = var.name.partition("[")[0]
+            if base != var.name:
+                by_name.setdefault(base, []).append(vr)
+
+        def resolve(name: str) -> list[int]:
+            if name not in by_name:
+                raise ValueError(
+                    f"{type(self).__name__}.initial_dependencies: no variable {name!r}"
+                )
+            return by_name[name]
+
+        knowns = (Fmi2Causality.input, Fmi2Causality.parameter)
+        table: dict[int, list[int]] = {}
+        for output, names in deps.items():
+            known: set[int] = set()
+            for name in names:
+                for vr in resolve(name):
+                    if self.vars[vr].causality not in knowns:
+                        raise ValueError(
+                            f"{type(self).__name__}.initial_dependencies[{output!r}]: {name!r} "
+                            "is not an input or a parameter"
+                        )
+                    known.add(vr)
+            for vr in resolve(output):
+                if self.vars[vr].causality != Fmi2Causality.output:
+                    raise ValueError(
+                        f"{type(self).__name__}.initial_dependencies: {output!r} is not an output"
+                    )
+                table[vr] = sorted(i + 1 for i in known)
+        missing = [
+            v.name
+            for vr, v in self.vars.items()
+            if v.causality == Fmi2Causality.output and vr not in table
+        ]
+        if missing:
+            raise ValueError(
+                f"{type(self).__name__}.initial_dependencies: no entry for the outputs {missing}"
+            )
+        return dict(sorted(table.items()))
 
     # --- FMU state -------------------------------------------------------------------------------
 
@@ -627,6 +787,7 @@ class FmuSlave(Fmi2Slave):
             self.start_time = state["start_time"]
             self.stop_time = state["stop_time"]
             self.error = state["error"]
+            self._initial_dirty = True
         except Exception as exc:
             self.fail("fmi2SetFMUstate", exc)
 

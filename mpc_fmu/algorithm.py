@@ -16,8 +16,8 @@ discretized exactly (zero-order hold) at T: dz_{k+1} = Ad dz_k + Bd du_k + cd, d
 
 Move blocking: the N prediction steps are split into Nc blocks (``np.array_split``); the force
 u_k is constant within a block, U_j is the value of block j and U_{-1} = u_{-1}. The decision
-variables are the 8 Nc block values (condensed QP: the states are eliminated), so the QP is
-small and dense with simple bounds only; it is always feasible when f_min <= f_max. Only the
+variables are the m Nc block values (m cables; condensed QP: the states are eliminated), so the
+QP is small and dense with simple bounds only; it is always feasible when f_min <= f_max. Only the
 first force U_0 is applied (receding horizon).
 
 Reference: the controller only receives x_des at the current time. Over the horizon the
@@ -30,6 +30,12 @@ which would not be a fair comparison with FCN, whose IK follows x_des without la
 
 Cost scaling: the tracking and force-level terms are means over the horizon (1/N), so the
 defaults keep their balance when the horizon changes; w_df is per force change.
+
+Any robot (issue 20): the default weights are the Mini's carried over to the robot's control
+authority (:meth:`MpcWeights.for_robot`; the Mini's own are unchanged bit for bit). A planar
+robot (n = 3) is predicted with its z, a, b locked at 0 (the constrained inverse mass of
+:func:`mpc_fmu.platform.constrained_inverse`); the cost weights only its DoFs' rows, and the
+locked components of the poses and twists given to :meth:`MpcController.step` are not used.
 
 Compiled kernels (:mod:`cdpr.jit`): :func:`prediction_kernel` (IK, linearization, zero-order
 hold and condensing, :mod:`mpc_fmu.platform`) and :func:`qp_data_kernel` (the weighted
@@ -46,17 +52,25 @@ from typing import NamedTuple
 
 import numpy as np
 
-from cdpr.forces import P_SCALE_PAPER, mean_force, violation_p
+from cdpr.forces import P_SCALE_PAPER, mean_force, reference_distribution, violation_p
 from cdpr.jit import njit
 from cdpr.kinematics import IK_OK, ik_error, inverse_kinematics, kinematics_arrays, uses_pulleys
-from cdpr.pose import angular_velocity_into
-from cdpr.robot import Robot
+from cdpr.pose import angular_velocity_into, rotation_matrix
+from cdpr.robot import Robot, ipanema_mini
 
-from .platform import discretize, discretize_kernel, linearize, linearize_kernel, platform_arrays
+from .platform import (
+    discretize,
+    discretize_kernel,
+    inverse_mass_matrix,
+    linearize,
+    linearize_kernel,
+    platform_arrays,
+)
 from .qp import INVALID_SOLUTION, MODEL_ERROR, QP_STATUS, SOLVED, make_solver
 
 __all__ = [
     "MpcWeights",
+    "control_authority",
     "MpcController",
     "MpcOutput",
     "ReferenceEstimator",
@@ -243,7 +257,8 @@ def qp_data_kernel(
 @dataclass(frozen=True)
 class MpcWeights:
     """Cost weights of the QP (module docstring). All are ASSUMPTIONS (the paper gives none),
-    tuned on the rigid-platform simulation of tests/mpc_fmu so that the paper's 1 m/s motions
+    tuned for the IPAnema Mini (other robots: :meth:`for_robot`) on the rigid-platform
+    simulation of tests/mpc_fmu so that the paper's 1 m/s motions
     at 27 m/s^2 are tracked to well under 1 mm inside the wrench-feasible workspace while the
     forces stay close to f_ref:
 
@@ -273,6 +288,88 @@ class MpcWeights:
     w_df: float = 0.1
     q_term_vel: float = 3.0e5
     q_term_angvel: float = 3.0e5
+
+    def for_robot(self, robot: Robot) -> MpcWeights:
+        r"""These weights (tuned on the IPAnema Mini) carried over to ``robot``.
+
+        Why the weights must change with the robot: the closed loop of the QP trades the
+        tracking terms, q |dz|^2 with dz ~ B du (T N)^2 / 2 over the horizon, against the force
+        terms w |du|^2, where B = M^-1 A^T maps forces to accelerations (Eq. 6). The cheapest
+        force change that gives an acceleration a costs w_f a^T (B B^T)^-1 a, so the same q and
+        w on a robot with a heavier platform (or fewer, or shorter-armed cables) buy less
+        acceleration per unit of cost: its loop is slower and the static pose offset that the
+        force-level term leaves (the class docstring) grows with (B B^T)^-1. On the 10 kg
+        IPAnema 2 (40 times the Mini's mass) the Mini's weights hold the platform 77 mm off the
+        target; scaled, 0.03 mm (docs/mpc.md, "Other robots").
+
+        The scaling: Q' B' B'^T = Q B B^T on average over each block of DoFs, i.e. every
+        translational weight (q_pos, q_vel, q_term_vel) is multiplied by
+        s_t = c_t(Mini) / c_t(robot) and every rotational one (q_rot, q_angvel,
+        q_term_angvel) by s_r = c_r(Mini) / c_r(robot), with c_t, c_r of
+        :func:`control_authority` (the mean squared acceleration per N of cable force at the
+        home pose, per translational and rotational DoF of the robot). The force weights w_f
+        and w_df stay (they set the nullspace distribution, which the tracking terms do not
+        see). With the same sample time and horizon the predicted closed loop then has about
+        the Mini's accelerations, so its tracking errors (m, rad) on a motion of the same
+        accelerations are about the Mini's. For the Mini s_t = s_r = 1.0 exactly (the same
+        numbers divided by themselves) and the weights are these, bit for bit.
+
+        Parameters
+        ----------
+        robot : the robot the MPC controls (spatial or planar).
+
+        Returns
+        -------
+        MpcWeights with the state weights scaled (the force weights unchanged).
+        """
+        c_t0, c_r0 = control_authority(ipanema_mini())
+        c_t, c_r = control_authority(robot)
+        s_t, s_r = c_t0 / c_t, c_r0 / c_r
+        return MpcWeights(
+            q_pos=self.q_pos * s_t,
+            q_rot=self.q_rot * s_r,
+            q_vel=self.q_vel * s_t,
+            q_angvel=self.q_angvel * s_r,
+            w_f=self.w_f,
+            w_df=self.w_df,
+            q_term_vel=self.q_term_vel * s_t,
+            q_term_angvel=self.q_term_angvel * s_r,
+        )
+
+
+def control_authority(robot: Robot) -> tuple[float, float]:
+    r"""Mean squared acceleration per newton of cable force at the robot's home pose, per DoF:
+    (c_t, c_r) = (sum_{i in t} |B_i|^2 / |t|, sum_{i in r} |B_i|^2 / |r|), B = M^-1 A^T (Eq. 6;
+    the constrained inverse of :func:`mpc_fmu.platform.constrained_inverse` for a planar robot),
+    B_i its row i, t and r the robot's translational and rotational DoFs in :attr:`Robot.dof_index`
+    (x, y, z and a, b, c spatial; x, y and c planar). A^T of the point model (Eq. 2; the pulleys
+    change it by the pulley radius over the cable length, a scale estimate does not need it).
+
+    Parameters
+    ----------
+    robot : a spatial or planar robot.
+
+    Returns
+    -------
+    (c_t, c_r): (m/s^2 / N)^2 and (rad/s^2 / N)^2.
+
+    Raises
+    ------
+    ValueError
+        c_t or c_r is not a positive finite number (A^T without rank in a block at home).
+    """
+    x = robot.spatial_pose(robot.home)
+    AT = inverse_kinematics(robot, x, "point").AT
+    B = inverse_mass_matrix(robot, rotation_matrix(x[3:])) @ AT
+    t = [i for i in robot.dof_index if i < 3]
+    r = [i for i in robot.dof_index if i >= 3]
+    c_t, c_r = float(np.sum(B[t] ** 2) / len(t)), float(np.sum(B[r] ** 2) / len(r))
+    if not (c_t > 0.0 and c_r > 0.0 and math.isfinite(c_t) and math.isfinite(c_r)):
+        raise ValueError(
+            f"robot {robot.name!r}: the cables cannot accelerate the platform at its home pose "
+            f"(mean squared acceleration per N: translation {c_t}, rotation {c_r})"
+        )
+    return c_t, c_r
 
 
 # ASSUMPTION: 20 steps of 1 ms = 20 ms prediction, in 4 blocks of 5 ms (32 decision variables):
@@ -353,7 +450,7 @@ class MpcController:
         self.robot = robot
         self.N, self.Nc, self.T = int(horizon), int(blocks), float(sample_time)
         self.delay = d = int(input_delay)
-        self.weights = MpcWeights() if weights is None else weights
+        self.weights = MpcWeights().for_robot(robot) if weights is None else weights
         w = self.weights
         for name in (
             "q_pos",
@@ -393,7 +490,12 @@ class MpcController:
         self._ia = np.clip(k - start[None, :], 0, None)
         self._ib = np.clip(k - np.minimum(stop[None, :], k), 0, None)
         q = np.array([w.q_pos] * 3 + [w.q_rot] * 3 + [w.q_vel] * 3 + [w.q_angvel] * 3)
-        self._rows = np.flatnonzero(q > 0.0)  # weighted state components
+        # weighted state components: the robot's DoFs (a planar robot's z, a, b and their rates
+        # are locked at 0: the model cannot move them, platform.constrained_inverse)
+        self._dof = np.array(robot.dof_index)
+        free = np.zeros(12, dtype=bool)
+        free[self._dof] = free[6 + self._dof] = True
+        self._rows = np.flatnonzero((q > 0.0) & free)
         self._sq = np.tile(np.sqrt(q[self._rows] / N), N)
         # constant Hessian part: force variation (D^T D) and force level (S^T S)
         D = np.eye(Nc) - np.eye(Nc, k=-1)
@@ -402,6 +504,7 @@ class MpcController:
         self._level_weight = np.repeat((w.w_f / N) * self.block_len, m)
         self._k_T = self.T * np.arange(d + 1, N + d + 1)
         self._sq_term = np.sqrt(np.array([w.q_term_vel] * 3 + [w.q_term_angvel] * 3))
+        self._sq_term[~free[6:]] = 0.0
         self._terminal = bool(np.any(self._sq_term > 0.0))
         # the kernels' arrays: robot data, int64 index maps, weights (empty: no terminal rows)
         self._plat, self._geo = platform_arrays(robot), kinematics_arrays(robot)
@@ -453,7 +556,7 @@ class MpcController:
         z_k - z0 = psi_k + Gamma_k dU for k = d+1..N+d, dU the block forces minus u0.
 
         pending: the d inputs already commanded, applied during the first d steps (oldest
-        first; default u0 for all). Gamma: (N, 12, 8 Nc); psi: (N, 12). Powers Ad^l [Bd, cd]
+        first; default u0 for all). Gamma: (N, 12, m Nc); psi: (N, 12). Powers Ad^l [Bd, cd]
         by repeated doubling (:func:`condense_kernel`).
         """
         G, psi, status = self._predict(x, xd, u0, pending)
@@ -484,6 +587,12 @@ class MpcController:
         zero = np.zeros(6)
         xd_des = zero if xd_des is None else np.ascontiguousarray(xd_des, dtype=np.float64)
         xdd_des = zero if xdd_des is None else np.ascontiguousarray(xdd_des, dtype=np.float64)
+        if self.robot.motion != "spatial":
+            # the locked coordinates (a planar robot's z, a, b) are held by the constraint: only
+            # the DoF components of the poses and twists enter the model and the cost
+            x, xd, x_des, xd_des, xdd_des = (
+                self._locked_zero(v) for v in (x, xd, x_des, xd_des, xdd_des)
+            )
         try:
             G, psi, status = self._predict(x, xd, u0, self._pending)
             if status == NON_FINITE:
@@ -547,6 +656,12 @@ class MpcController:
         self._hold(f_cmd)
         return MpcOutput(f_cmd.copy(), p, f_mean, res.iterations, SOLVED, "")
 
+    def _locked_zero(self, v: np.ndarray) -> np.ndarray:
+        """A spatial pose or twist (6,) with the robot's locked coordinates set to 0."""
+        out = np.zeros(6)
+        out[self._dof] = np.asarray(v, dtype=np.float64)[self._dof]
+        return out
+
     def _hold(self, f_cmd: np.ndarray) -> None:
         """Record the command of this cycle among the d pending ones."""
         if self.delay:
@@ -566,12 +681,24 @@ class MpcController:
         self.solver.reset()
 
 
-def static_reference_forces(robot: Robot, x: np.ndarray, f_ref: float, kinematics: str = "pulley"):
+def static_reference_forces(
+    robot: Robot, x: np.ndarray, f_ref: float, kinematics: str = "pulley"
+) -> np.ndarray:
     """f* = f_ref 1 + A^T+ (-g - A^T f_ref 1): the force distribution nearest f_ref 1 that holds
-    the platform at pose x (Eqs. 3, 5, 9), ignoring the force limits."""
-    from cdpr.pose import rotation_matrix
+    the platform at pose x (Eqs. 3, 5, 9), ignoring the force limits.
 
+    Parameters
+    ----------
+    robot : the robot; a planar one balances only the DoF rows of A^T and g
+        (:meth:`cdpr.Robot.dof_rows`: the plane takes the others).
+    x : (6,) spatial pose (m, rad).
+    f_ref : force level, N.
+    kinematics : "point" or "pulley".
+
+    Returns
+    -------
+    (m,) forces, N.
+    """
     kin = inverse_kinematics(robot, x, kinematics)
     g = robot.gravity_wrench(rotation_matrix(np.asarray(x)[3:]))
-    base = np.full(robot.m, float(f_ref))
-    return base + np.linalg.pinv(kin.AT) @ (-g - kin.AT @ base)
+    return reference_distribution(robot.dof_rows(kin.AT), robot.dof_rows(g), f_ref)

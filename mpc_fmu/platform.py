@@ -27,6 +27,14 @@ M^-1 d(A^T u0 + g)/dx (the cables' geometric stiffness: directions and moment ar
 the pose). :func:`discretize` turns it into dz_{k+1} = Ad dz_k + Bd du_k + cd by the exact
 zero-order hold (matrix exponential of the augmented matrix).
 
+Planar robots (``robot.motion == "planar"``, n = 3: x, y and the angle c about z; the pose and
+the twist stay spatial with z = a = b = 0 and v_z = omega_x = omega_y = 0): the plane takes the
+wrench's locked rows, so Eq. 6 holds on the DoF rows only, (S^T M S) q'' = S^T (A^T f + g - h)
+(:func:`constrained_inverse`). :func:`platform_arrays` stores that constrained inverse in place
+of M_p^-1, so every formula below (the dynamics, the linearization, the ZOH) keeps its spatial
+form: the locked rows of M^-1 are zero, the locked coordinates get no acceleration from any
+wrench and, starting at zero, stay exactly zero in the simulation and the prediction.
+
 Compiled kernels (:mod:`cdpr.jit`): every formula above is a ``*_kernel`` function on float64
 arrays (the robot as :func:`platform_arrays` and :func:`cdpr.kinematics.kinematics_arrays`);
 the public functions of the same names without ``_kernel`` wrap them for Python callers, and
@@ -68,6 +76,7 @@ __all__ = [
     "linearize",
     "discretize",
     "platform_arrays",
+    "constrained_inverse",
     "PLATFORM_LAYOUT",
     "state_derivative_kernel",
     "rk4_kernel",
@@ -81,25 +90,63 @@ PLATFORM_LAYOUT = {
     "inertia": slice(4, 13),
     "gravity": slice(13, 16),
     "body_inverse_mass": slice(16, 52),
+    "constrained": 52,
 }
 """Entries of :func:`platform_arrays`: kg, m (in K_p), kg m^2 (3 x 3 row-major, about the centre
-of mass, in K_p), m/s^2 (in K0), and M_p^-1 (6 x 6 row-major, the mass matrix of Eq. 6 at R = 1)."""
+of mass, in K_p), m/s^2 (in K0), M_p^-1 (6 x 6 row-major, the mass matrix of Eq. 6 at R = 1;
+for a planar robot the constrained inverse of :func:`constrained_inverse`), and 1.0 for a
+robot whose locked coordinates are held by the constraint (planar), else 0.0."""
+
+
+def constrained_inverse(M: np.ndarray, dof: tuple[int, ...]) -> np.ndarray:
+    r"""S (S^T M S)^-1 S^T (6, 6): the inverse mass matrix of a platform that moves only in the
+    coordinates ``dof`` (S = the identity's columns ``dof``), zero in the locked rows and columns.
+
+    A planar robot (:attr:`cdpr.Robot.dof_index` (0, 1, 5)) moves in the plane z = 0 and turns
+    about z; the plane's reaction takes every wrench component along the locked coordinates
+    (z, a, b), an ideal constraint (no work on the motion). With the generalized coordinates
+    q = S^T [r; theta], Eq. 6 becomes (S^T M S) q'' = S^T (A^T f + g - h): the DoF rows of the
+    wrench (:meth:`cdpr.Robot.dof_rows`) act through (S^T M S)^-1, the sub-block of M (not of
+    M^-1: they differ when the centre of mass is off the origin). A rotation R about z maps the
+    span of S onto itself, so T S = S T_d with T = diag(R, R) and T_d orthogonal; then
+    S (S^T M S)^-1 S^T = T (S (S^T M_p S)^-1 S^T) T^T, and :func:`inverse_mass_kernel` turns this
+    matrix of M_p into the one of M at every pose of the planar robot.
+
+    Parameters
+    ----------
+    M : (6, 6) mass matrix (kg, kg m, kg m^2).
+    dof : indices of the free coordinates in [x, y, z, a, b, c].
+
+    Returns
+    -------
+    (6, 6) array (1/kg, 1/(kg m), 1/(kg m^2)).
+    """
+    idx = list(dof)
+    out = np.zeros((6, 6))
+    out[np.ix_(idx, idx)] = np.linalg.inv(M[np.ix_(idx, idx)])
+    return out
 
 
 @lru_cache(maxsize=64)
 def platform_arrays(robot: Robot) -> np.ndarray:
     """The platform's inertial data as one read-only float64 array (:data:`PLATFORM_LAYOUT`).
 
-    Built once per (immutable) robot; M_p^-1 is inverted here, so no cycle factorizes M.
+    Built once per (immutable) robot; M_p^-1 is inverted here, so no cycle factorizes M. A
+    planar robot (``robot.motion == "planar"``) stores the constrained inverse of
+    :func:`constrained_inverse` and the flag ``constrained`` = 1.
     """
-    plat = np.zeros(52)
+    plat = np.zeros(53)
     plat[0] = robot.mass
     plat[1:4] = robot.center_of_mass
     plat[4:13] = robot.inertia.reshape(-1)
     plat[13:16] = robot.gravity
     M = np.empty((6, 6))
     mass_matrix_kernel(plat, np.eye(3), M)
-    plat[16:52] = np.linalg.inv(M).reshape(-1)
+    if robot.motion == "spatial":
+        plat[16:52] = np.linalg.inv(M).reshape(-1)
+    else:
+        plat[16:52] = constrained_inverse(M, robot.dof_index).reshape(-1)
+        plat[52] = 1.0
     plat.setflags(write=False)
     return plat
 
@@ -259,11 +306,16 @@ def state_derivative_kernel(
     wrench = _mv(AT, f)
     for i in range(6):
         wrench[i] = wrench[i] + g[i] - h[i]
-    M = np.empty((6, 6))
-    mass_matrix_kernel(plat, R, M)
     out[:3] = z[6:9]
     cardan_rate_kernel(z[3:6], z[9:12], out[3:6])
-    out[6:] = np.linalg.solve(M, wrench)
+    if plat[52] != 0.0:  # planar: the constraint takes the locked rows (constrained_inverse)
+        Minv = np.empty((6, 6))
+        inverse_mass_kernel(plat, R, Minv)
+        out[6:] = _mv(Minv, wrench)
+    else:
+        M = np.empty((6, 6))
+        mass_matrix_kernel(plat, R, M)
+        out[6:] = np.linalg.solve(M, wrench)
     return IK_OK
 
 
@@ -527,7 +579,10 @@ def mass_matrix(robot: Robot, R: np.ndarray) -> np.ndarray:
 
 def inverse_mass_matrix(robot: Robot, R: np.ndarray) -> np.ndarray:
     """M^-1 of :func:`mass_matrix`: M = T M_p T^T with T = diag(R, R) and M_p the (constant)
-    mass matrix in the platform frame, so M^-1 = T M_p^-1 T^T (no factorization per cycle)."""
+    mass matrix in the platform frame, so M^-1 = T M_p^-1 T^T (no factorization per cycle).
+
+    For a planar robot the constrained inverse S (S^T M S)^-1 S^T (:func:`constrained_inverse`;
+    R a rotation about z), zero in the locked rows and columns."""
     Minv = np.empty((6, 6))
     inverse_mass_kernel(platform_arrays(robot), _arr(R), Minv)
     return Minv

@@ -60,8 +60,9 @@ QP_STATUS = {
     INVALID_SOLUTION: "solver returned a non-finite or out-of-bounds solution",
 }
 
-# ASSUMPTION: iteration caps per cycle. An active-set solve of this problem (<= 8 Nc bounds that
-# can switch) needs far fewer than 200 iterations; 4000 ADMM iterations is OSQP's default.
+# ASSUMPTION: iteration caps per cycle. An active-set solve of this problem (<= m Nc bounds that
+# can switch) needs far fewer than 200 iterations (measured: at most 17 on the shipped robots, m = 4
+# to 12, in docs/mpc.md's runs); 4000 ADMM iterations is OSQP's default.
 DEFAULT_ITER_LIMIT = {"daqp": 200, "osqp": 4000, "scipy": 1000}
 
 

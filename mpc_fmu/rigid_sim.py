@@ -4,6 +4,12 @@ command (force actuation, no cable elasticity, no drive dynamics), for tests and
 Each controller cycle (T) the MPC gets x_des(t), the platform's pose and twist and the applied
 forces of the previous cycle; its command is held for T while the platform is integrated with
 ``substeps`` RK4 steps (:func:`mpc_fmu.platform.rk4_step`). Not bundled into the FMU.
+
+A planar robot (n = 3) is simulated with its z, a and b locked at 0 (the constrained dynamics of
+:func:`mpc_fmu.platform.constrained_inverse`); poses stay spatial (6,).
+
+:func:`followable_acceleration` gives a robot's motions an acceleration its forces can follow
+(docs/mpc.md, "Other robots", runs the shipped robots with it).
 """
 
 from __future__ import annotations
@@ -13,10 +19,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cdpr.forces import followable_acceleration as cdpr_followable_acceleration
+from cdpr.robot import Robot
+
 from .algorithm import MpcController, ReferenceEstimator
 from .platform import rk4_step
 
-__all__ = ["SimResult", "simulate"]
+__all__ = ["SimResult", "simulate", "followable_acceleration"]
+
+A_MAX_PAPER = 27.0
+"""m/s^2: the acceleration of the paper's trajectories (Section 4.4)."""
 
 
 @dataclass
@@ -80,3 +92,22 @@ def simulate(
         for _ in range(substeps):
             z = rk4_step(robot, z, f, h, ctrl.kinematics)
     return SimResult(**{k: np.array(v) for k, v in out.items()})
+
+
+def followable_acceleration(robot: Robot, d: np.ndarray, a_cap: float = A_MAX_PAPER) -> float:
+    """The acceleration along the unit direction d that half the robot's force slack at home
+    allows, at most ``a_cap`` (default the paper's): :func:`cdpr.check.followable_acceleration`
+    (a motion that asks more saturates the forces whatever the controller: the KNTU robot's
+    5 kg on 4 cables of at most 60 N at the paper's 27 m/s^2).
+
+    Parameters
+    ----------
+    robot : spatial or planar robot.
+    d : (6,) unit direction in [x, y, z, a, b, c] (translations in m, rotations in rad).
+    a_cap : upper bound, m/s^2.
+
+    Returns
+    -------
+    Acceleration, m/s^2.
+    """
+    return cdpr_followable_acceleration(robot, d, a_cap)

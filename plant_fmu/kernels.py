@@ -108,8 +108,16 @@ PAR = {
 PAR_CT = PAR["c_t"]
 PAR_IO = PAR_CT + 3  # I_O, inertia about the platform origin in K_p (3 x 3)
 PAR_MB = PAR_IO + 9  # body-frame mass matrix (6 x 6)
-PAR_MBI = PAR_MB + 36  # its inverse
-PAR_OFF = PAR_MBI + 36
+PAR_MBI = PAR_MB + 36  # its inverse; for a planar robot the free block's (below)
+PAR_LOCK = PAR_MBI + 36
+"""par[PAR_LOCK]: 1.0 for a planar robot (:attr:`cdpr.robot.Robot.motion`), else 0.0. A planar
+robot's platform moves only in its free coordinates x, y, rotation about z; the locked ones
+(:data:`LOCKED`: z and the rotations about x and y) keep zero velocity and acceleration exactly (the
+plane's reaction takes the locked components of the wrench, e.g. the weight of a horizontal
+robot). par[PAR_MBI] then holds the inverse of the free-free block of the body-frame mass matrix
+padded with zeros (CdprPlant._mass_props), the derivative's and the W solve's locked components
+are set to 0, and W's 6 x 6 system has identity rows and columns for them."""
+PAR_OFF = PAR_LOCK + 1
 """par[PAR_OFF:][:m] the unstrained-length offset delta_cal + e_zero (m), then m sensor biases
 (N), then n_y reciprocal error tolerances of the step rejection."""
 
@@ -117,6 +125,10 @@ _K, _ETA, _RW, _NU, _J, _TMAX = 0, 1, 2, 3, 4, 5
 _KP, _KV, _KI, _KTH, _VFF, _FRC, _INC = 6, 7, 8, 9, 10, 11, 12
 _SLACK, _FLIM, _HMAX, _NOISE, _FTAU, _MASS = 13, 14, 15, 16, 17, 18
 _COM, _GRAV, _LO, _HI, _PM, _PO, _MT = 19, 22, 25, 28, 31, 32, 35
+
+LOCKED = (2, 3, 4)
+"""The locked coordinates of a planar robot (:data:`PAR_LOCK`) as indices of the pose [x, y, z,
+a, b, c] and of the twist [v; omega]: z, a, b and v_z, omega_x, omega_y (y[2:5] and y[8:11])."""
 
 # --- ip: sizes, switches and offsets into st --------------------------------------------------
 IP = {
@@ -410,6 +422,13 @@ def derivative_kernel(
     w0, w1, w2 = y[9], y[10], y[11]
     dc = (-sa * w1 + ca * w2) / cb
     out[3], out[4], out[5] = w0 - sb * dc, ca * w1 + sa * w2, dc
+    if par[PAR_LOCK] != 0.0:
+        # planar robot (PAR_LOCK): M_ff a_f = F_f through the padded inverse above, which already
+        # gives zero locked accelerations; the locked rates are set to exactly 0 here too (the
+        # plane's reaction takes the locked wrench components; y's locked components are 0)
+        for j in range(2, 5):
+            out[j] = 0.0
+            out[6 + j] = 0.0
     # ---- winch and drive (Eq. 8; affine per cable, drive_interval_kernel) ----
     s_int = (t - iv[0]) * iv[2]
     use_c1 = iv[3] != 0.0 and s_int != 0.0
@@ -515,6 +534,14 @@ def w_factor_kernel(
             for c in range(m):
                 s += AT[i, c] * C[3, c] * AT[j, c]
             S[i, j] = M0[i, j] + a * s
+    if par[PAR_LOCK] != 0.0:
+        # planar robot: identity rows and columns for the locked velocities (PAR_LOCK), so the
+        # free ones solve S_ff k_f = rhs_f (the constrained system's W) and the locked stay 0
+        for j in range(2, 5):
+            for i in range(6):
+                S[i, j] = 0.0
+                S[j, i] = 0.0
+            S[j, j] = 1.0
     # LU with partial pivoting, in place; piv[k] the row swapped with row k
     for kcol in range(6):
         p, big = kcol, abs(S[kcol, kcol])
@@ -580,6 +607,10 @@ def w_solve_kernel(
         beta[i] = be
         for j in range(6):
             rhs[j] += a * AT[j, i] * fb
+    planar = par[PAR_LOCK] != 0.0
+    if planar:  # the locked velocities' rows of S are identity rows (w_factor_kernel)
+        for j in range(2, 5):
+            rhs[j] = 0.0
     # S kvw = rhs (LU of w_factor_kernel)
     for kcol in range(6):
         p = int(piv[kcol])
@@ -600,6 +631,10 @@ def w_solve_kernel(
     x[3] = a * (w0 + (sb * sa / cb) * w1 + (-sb * ca / cb) * w2) + b[3]
     x[4] = a * (ca * w1 + sa * w2) + b[4]
     x[5] = a * ((-sa / cb) * w1 + (ca / cb) * w2) + b[5]
+    if planar:  # the locked pose and velocity components stay exactly 0 (PAR_LOCK)
+        for j in range(2, 5):
+            x[j] = 0.0
+            x[6 + j] = 0.0
     kp = par[_KP]
     for i in range(m):
         dl = (

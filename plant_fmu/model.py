@@ -18,6 +18,13 @@ about the platform origin (platform inertia about its centre of mass moved by th
 theorem, plus the payload point mass). w_ext: force and moment (about the platform origin r) in
 K0. Solved in the body frame where the 6 x 6 mass matrix is constant.
 
+Planar robots (``robot.motion == "planar"``, n = 3): the pose stays [r; phi] with z, phi_x,
+phi_y (and v_z, omega_x, omega_y) locked at exactly 0; the platform obeys the constrained
+equations M_ff a_f = F_f in its free coordinates (x, y, rotation about z), M_ff the free-free
+block of the body-frame mass matrix, and the plane's reaction takes the locked wrench components
+(:data:`plant_fmu.kernels.PAR_LOCK`). The statics solve the free rows of Eq. 3 only; a pose with a
+locked coordinate other than 0 is refused (:func:`plant_fmu.statics.check_locked`).
+
 Cables (Eq. 7, Kelvin-Voigt, unilateral), with L0_i = r_w theta_i the unstrained length::
 
     f_i = max(0, k_c (l_i / L0_i - 1) + eta (dl_i/dt - r_w dtheta_i/dt) / L0_i)
@@ -144,7 +151,7 @@ from .params import (
     SensorParams,
 )
 from .presets import loop_preset, preset_errors
-from .statics import calibration, static_equilibrium
+from .statics import calibration, check_locked, static_equilibrium
 
 __all__ = ["CdprPlant", "GAMMA", "OUTPUTS"]
 
@@ -185,7 +192,9 @@ class CdprPlant:
     ----------
     robot : nominal robot (default: the shipped IPAnema Mini). Its ``[model_errors]``,
         ``[drive]``, ``[sensor]`` tables are used unless overridden here.
-    x0 : (6,) pose [r; phi] whose nominal IK lengths are the initial command (default origin).
+    x0 : (6,) pose [r; phi] whose nominal IK lengths are the initial command (default origin);
+        for a planar robot also its (3,) pose [x, y, theta], and z, phi_x, phi_y must be 0
+        (PlantParameterError naming the coordinate otherwise).
     errors : ModelErrors, a preset name ("none", "table2") or None (robot file).
     drive, sensor : parameter sets (default: the ``loop`` preset's, else the robot file's, else
         the documented defaults, which are the ``"paper"`` preset).
@@ -257,9 +266,13 @@ class CdprPlant:
         m = self.m = robot.m
         self.n_y = 12 + 3 * m
 
+        self.planar = robot.motion == "planar"
         x0 = np.zeros(6) if x0 is None else np.asarray(x0, dtype=float)
+        if self.planar and x0.shape == (robot.n,):
+            x0 = robot.spatial_pose(x0)  # [x, y, theta] of a planar robot
         if x0.shape != (6,) or not np.all(np.isfinite(x0)):
             raise PlantParameterError(f"parameter 'x0' must be 6 finite values, got {x0!r}")
+        check_locked(robot, x0, "parameter 'x0'", PlantParameterError)
         self.x0 = x0
         self._kin = kinematics_arrays(true)  # the true geometry, for the kernels
         self._rw = true.winch_radius
@@ -317,8 +330,14 @@ class CdprPlant:
             par[P[name]] = value
         par[P["com_x"] : P["com_x"] + 3] = true.center_of_mass
         par[P["g_x"] : P["g_x"] + 3] = self._gvec
-        par[P["lo_x"] : P["lo_x"] + 3] = true.a.min(axis=0)
-        par[P["hi_x"] : P["hi_x"] + 3] = true.a.max(axis=0)
+        lo, hi = self._frame_box()
+        par[P["lo_x"] : P["lo_x"] + 3] = lo
+        par[P["hi_x"] : P["hi_x"] + 3] = hi
+        if self.planar:
+            # the anchors of a planar robot lie in z = 0, where its platform stays (locked z):
+            # the frame box bounds x and y only
+            par[P["lo_z"]], par[P["hi_z"]] = -math.inf, math.inf
+            par[K.PAR_LOCK] = 1.0
         par[K.PAR_OFF : K.PAR_OFF + m] = self._off
         par[K.PAR_OFF + m : K.PAR_OFF + 2 * m] = np.broadcast_to(
             np.asarray(self.sensor.bias, float), (m,)
@@ -507,7 +526,16 @@ class CdprPlant:
         par[K.PAR_CT : K.PAR_CT + 3] = c_t
         par[K.PAR_IO : K.PAR_IO + 9] = I_O.reshape(-1)
         par[K.PAR_MB : K.PAR_MB + 36] = Mb.reshape(-1)
-        par[K.PAR_MBI : K.PAR_MBI + 36] = np.linalg.inv(Mb).reshape(-1)
+        if self.planar:
+            # constrained Newton-Euler (kernels.PAR_LOCK): M_ff a_f = F_f in the free coordinates
+            # (v_x, v_y, omega_z); the locked set {v_z, omega_x, omega_y} is invariant under the
+            # platform's rotations about z, so the body-frame block is the one of K0 turned
+            free = list(self.robot.dof_index)
+            Mbi = np.zeros((6, 6))
+            Mbi[np.ix_(free, free)] = np.linalg.inv(Mb[np.ix_(free, free)])
+            par[K.PAR_MBI : K.PAR_MBI + 36] = Mbi.reshape(-1)
+        else:
+            par[K.PAR_MBI : K.PAR_MBI + 36] = np.linalg.inv(Mb).reshape(-1)
 
     @property
     def _m_t(self) -> float:
@@ -516,6 +544,17 @@ class CdprPlant:
     @property
     def _Mb(self) -> np.ndarray:
         return self._par[K.PAR_MB : K.PAR_MB + 36].reshape(6, 6)
+
+    def _frame_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """The box the platform's origin must stay in (else PlantStateError, a diverged run):
+        the true anchors' bounding box, stretched to hold the nominal robot's home and named
+        positions (a suspended robot's anchors, CoGiRo's, all lie above where it works)."""
+        robot = self.robot
+        where = [robot.spatial_pose(p)[:3] for p in (robot.home, *robot.points.values())]
+        a = self.true_robot.a
+        return np.minimum(a.min(axis=0), np.min(where, axis=0)), np.maximum(
+            a.max(axis=0), np.max(where, axis=0)
+        )
 
     # --------------------------------------------------------------- geometry
     def _geometry_of(self, block: np.ndarray) -> _Geometry:
@@ -612,8 +651,7 @@ class CdprPlant:
                 f"{self.force_limit_diverged:.3g} N"
             )
         if status == _ST["frame"]:
-            lo = self.true_robot.a.min(axis=0).tolist()
-            hi = self.true_robot.a.max(axis=0).tolist()
+            lo, hi = (v.tolist() for v in self._frame_box())
             return PlantStateError(
                 f"platform left the frame at t = {t:.6g} s: r = {np.round(info[:3], 4)} m "
                 f"outside [{lo}, {hi}]"
@@ -800,6 +838,10 @@ class CdprPlant:
             raise PlantInputError(
                 f"set_state: state must have shape ({L['sensor_chain'].stop},), got {state.shape}"
             )
+        if self.planar:
+            y = state[1 : 1 + self.n_y]
+            check_locked(self.robot, y[0:6], "set_state: pose", PlantInputError)
+            check_locked(self.robot, y[6:12], "set_state: twist [v; omega]", PlantInputError)
         self._st[:] = state
         rs = state[L["rng"]]
         bg = np.random.PCG64()

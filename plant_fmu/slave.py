@@ -8,8 +8,8 @@ Inputs: ``l_cmd[1..m]`` (m, position mode), ``f_cmd[1..m]`` (N, force mode), ``p
 Outputs: ``f[1..m]`` (measured cable forces, N), ``l[1..m]`` (m), ``theta[1..m]`` (rad),
 ``r[1..3]`` (m), ``phi[1..3]`` (rad), ``v[1..3]`` (m/s), ``omega[1..3]`` (rad/s), ``g_xyz[1..3]``
 (Eq. 22, N).
-Parameters: ``actuation`` (0 position, 1 force), ``robot_file`` (empty: the shipped IPAnema
-Mini), ``kinematics``, the model errors (``preset``: empty = the robot file's
+Parameters: ``actuation`` (0 position, 1 force), ``robot_file`` (empty: the robot of the
+build), ``kinematics``, the model errors (``preset``: empty = the robot file's
 ``[model_errors]``, or "none", "table2"; plus ``k_c_rel``, ``mass_error``,
 ``zero_offset[1..m]``, ``anchor_error[1..3m]`` added on top of the preset), the initial pose
 ``x0[1..6]``, ``internal_step`` (s) and the sensor settings; after the outputs (so that the
@@ -30,6 +30,19 @@ for the commanded lengths. If the host left ``l_cmd`` at its start values (the n
 default ``x0``) but moved ``x0``, the command becomes the nominal IK of ``x0``, so the FMU run
 alone with no inputs rests where it is.
 
+Initialization Mode: an output read there is that equilibrium for the parameters and inputs set
+so far (the same rule for ``l_cmd``), computed when asked (see :class:`fmu_common.FmuSlave`);
+v and omega are 0 (at rest). The model is rebuilt only when a parameter changed and re-solved
+only when ``l_cmd``, the payload or ``w_ext`` changed; ``fmi2ExitInitializationMode`` continues
+with that model (a model re-solved for new inputs is bit-identical to a fresh one, tested).
+
+The interface is sized when the FMU is built, from the robot of the build
+(:func:`fmu_common.built_robot`; the shipped IPAnema Mini, m = 8, by default): m-sized vectors,
+the start values of ``l_cmd`` (IK of the home pose), ``f_cmd`` (f_ref) and ``x0`` (the home pose).
+The pose stays spatial for every robot: ``x0[1..6]`` = [x, y, z, a, b, c]; a planar robot moves in
+x, y and c, and an ``x0`` with z, a or b other than 0 is refused at initialization (an error
+naming the coordinate). A ``robot_file`` with another m than the build's robot is refused.
+
 Any step size is accepted (the model takes ceil(h / internal_step) substeps). A failure returns
 an error status with the model's message through the FMI logger; a step the integrator rejects
 (``PlantStepRejected``: a smaller step could succeed) is reported as such.
@@ -43,16 +56,13 @@ from typing import Any
 import numpy as np
 from pythonfmu import DefaultExperiment
 
-from cdpr import check_model, inverse_kinematics, ipanema_mini, load_robot
-from fmu_common import FmuSlave, StepRejected, check_finite
+from cdpr import check_model, inverse_kinematics, load_robot
+from fmu_common import FmuSlave, StepRejected, built_robot, check_finite
 from plant_fmu import CdprPlant as PlantModel
 from plant_fmu import DriveParams, PlantInputError, PlantStateError, PlantStepRejected, SensorParams
 from plant_fmu.config import drive_from_robot, errors_from_robot, sensor_from_robot
 from plant_fmu.presets import loop_preset, preset_errors
 
-_NOMINAL = ipanema_mini()
-M = _NOMINAL.m
-_L_START = inverse_kinematics(_NOMINAL, np.zeros(6), "pulley").l
 POSE_UNITS = ("m", "m", "m", "rad", "rad", "rad")
 _DRIVE, _SENSOR = DriveParams(), SensorParams()
 # FMU parameter -> (DriveParams or SensorParams field, unit, description)
@@ -80,8 +90,43 @@ _SENSOR_BASIC = {
 WRENCH_UNITS = ("N", "N", "N", "N.m", "N.m", "N.m")
 
 
+# What the static equilibrium depends on: every parameter that shapes the true plant or the
+# measurement at rest (the drive gains, the sensor's averaging, low-pass and delay, and the
+# internal step do not: the plant rests, the drive holds its target, the chains are settled).
+_EQUILIBRIUM = (
+    "l_cmd",
+    "payload_mass",
+    "payload_offset",
+    "w_ext",
+    "robot_file",
+    "kinematics",
+    "preset",
+    "k_c_rel",
+    "mass_error",
+    "zero_offset",
+    "anchor_error",
+    "x0",
+    "loop_dynamics",
+    "drive_stiffness_ratio",
+)
+# the force sensor's bias and noise act on the measured f only
+_MEASURED_F = (*_EQUILIBRIUM, "sensor_bias", "sensor_noise_std", "sensor_seed")
+_INPUTS = ("l_cmd", "f_cmd", "payload_mass", "payload_offset", "w_ext")
+
+
 class CdprPlant(FmuSlave):
     """The CDPR plant (Section 2.1 of the paper) as an FMI 2.0 co-simulation slave."""
+
+    initial_dependencies = {
+        "f": _MEASURED_F,
+        "l": _EQUILIBRIUM,
+        "theta": _EQUILIBRIUM,
+        "r": _EQUILIBRIUM,
+        "phi": _EQUILIBRIUM,
+        "v": (),
+        "omega": (),
+        "g_xyz": _EQUILIBRIUM,
+    }
 
     description = "CDPR plant: Newton-Euler platform, Kelvin-Voigt cables, servo winches"
     # hosts such as fmpy.simulate_fmu take their communication step from here
@@ -89,10 +134,14 @@ class CdprPlant(FmuSlave):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
-        robot = _NOMINAL
+        # the robot of the build sizes the interface and gives the start values (module doc)
+        robot = self._built_robot = built_robot()
+        m = self._m = robot.m
+        x0_start = robot.spatial_pose(robot.home)
+        self._l_start = inverse_kinematics(robot, x0_start, "pulley").l
         self.add_parameter("actuation", 0, description="0: track l_cmd, 1: produce f_cmd")
         self.add_parameter(
-            "robot_file", "", description="robot TOML file; empty: the shipped IPAnema Mini"
+            "robot_file", "", description="robot TOML file; empty: the robot of the build"
         )
         self.add_parameter("kinematics", "pulley", description="cable model: point or pulley")
         self.add_parameter(
@@ -101,16 +150,16 @@ class CdprPlant(FmuSlave):
         self.add_parameter("k_c_rel", 0.0, description="extra relative error of the true k_c")
         self.add_parameter("mass_error", 0.0, unit="kg", description="extra platform mass error")
         self.add_vector_parameter(
-            "zero_offset", np.zeros(M), unit="m", description="extra cable-length zero offsets"
+            "zero_offset", np.zeros(m), unit="m", description="extra cable-length zero offsets"
         )
         self.add_vector_parameter(
             "anchor_error",
-            np.zeros(3 * M),
+            np.zeros(3 * m),
             unit="m",
             description="extra anchor errors, cable by cable [dx, dy, dz]",
         )
         self.add_vector_parameter(
-            "x0", np.zeros(6), unit=POSE_UNITS, description="initial pose [r; Cardan angles]"
+            "x0", x0_start, unit=POSE_UNITS, description="initial pose [r; Cardan angles]"
         )
         self.add_parameter(
             "internal_step", 5e-4, unit="s", description="maximum internal integration step"
@@ -122,9 +171,11 @@ class CdprPlant(FmuSlave):
         )
         self.add_parameter("sensor_seed", 0, description="seed of the sensor noise")
 
-        self.add_vector_input("l_cmd", _L_START, unit="m", description="commanded cable lengths")
         self.add_vector_input(
-            "f_cmd", np.full(M, robot.f_ref), unit="N", description="commanded cable forces"
+            "l_cmd", self._l_start, unit="m", description="commanded cable lengths"
+        )
+        self.add_vector_input(
+            "f_cmd", np.full(m, robot.f_ref), unit="N", description="commanded cable forces"
         )
         self.add_input("payload_mass", 0.0, unit="kg", description="mass placed on the platform")
         self.add_vector_input(
@@ -137,9 +188,9 @@ class CdprPlant(FmuSlave):
             "w_ext", np.zeros(6), unit=WRENCH_UNITS, description="external wrench, fixed frame"
         )
 
-        self.add_vector_output("f", np.zeros(M), unit="N", description="measured cable forces")
-        self.add_vector_output("l", np.zeros(M), unit="m", description="cable lengths")
-        self.add_vector_output("theta", np.zeros(M), unit="rad", description="motor angles")
+        self.add_vector_output("f", np.zeros(m), unit="N", description="measured cable forces")
+        self.add_vector_output("l", np.zeros(m), unit="m", description="cable lengths")
+        self.add_vector_output("theta", np.zeros(m), unit="rad", description="motor angles")
         self.add_vector_output("r", np.zeros(3), unit="m", description="platform position")
         self.add_vector_output("phi", np.zeros(3), unit="rad", description="Cardan angles")
         self.add_vector_output("v", np.zeros(3), unit="m/s", description="platform velocity")
@@ -157,29 +208,73 @@ class CdprPlant(FmuSlave):
             for name, (field, unit, text) in params.items():
                 self.add_parameter(name, getattr(default, field), unit=unit, description=text)
         self.model: PlantModel | None = None
+        # Initialization Mode: (parameter key, model) and the key of the inputs it rests for
+        self._built: tuple[tuple, PlantModel] | None = None
+        self._rests_for: tuple | None = None
+        self._parameter_names = [
+            v.name.partition("[")[0] for v in self.vars.values() if v.causality.name == "parameter"
+        ]
         self._outputs_at: dict[int, int] = {}  # output value reference -> index in the block
         self._gets: dict[tuple[int, ...], np.ndarray | None] = {}
 
     def initialize(self, start_time: float) -> None:
         """Build the model from the final parameters and start it in static equilibrium."""
+        model = self._equilibrium()
+        self.l_cmd[:] = model.l_cmd  # the command the plant rests for (see the module doc)
+        model.f_cmd = self.f_cmd  # reset set the equilibrium forces; the host's value counts
+        self.model = model
+        self._built = self._rests_for = None
+        self._bind(model)
+
+    def initial_outputs(self) -> None:
+        """The outputs of the static equilibrium for the parameters and inputs set so far."""
+        model = self._equilibrium()
+        for name, view in model.output_views().items():
+            getattr(self, name)[:] = view
+
+    def _equilibrium(self) -> PlantModel:
+        """The model for the present parameters, at rest for the present inputs: rebuilt only
+        when a parameter changed, re-solved only when an input changed."""
+        key = tuple(_frozen(getattr(self, name)) for name in self._parameter_names)
+        if self._built is None or self._built[0] != key:
+            self._built, self._rests_for = (key, self._new_model()), None
+        model = self._built[1]
+        inputs = tuple(_frozen(getattr(self, name)) for name in _INPUTS)
+        if self._rests_for != inputs:
+            self._rests_for = None
+            self._apply_inputs(model)
+            l_cmd = self.l_cmd.copy()
+            if np.array_equal(l_cmd, self._l_start) and np.any(model.x0 != 0.0):
+                l_cmd = inverse_kinematics(model.robot, model.x0, self.kinematics).l
+            try:
+                model.reset(l_cmd)
+            except PlantStateError as exc:
+                raise PlantStateError(
+                    f"no static equilibrium for the initial command (initial pose x0 = "
+                    f"{np.round(model.x0, 4).tolist()}, l_cmd = {np.round(l_cmd, 4).tolist()} m; "
+                    f"is x0 inside the frame and the workspace?): {exc}"
+                ) from exc
+            self._rests_for = inputs
+        return model
+
+    def _new_model(self) -> PlantModel:
+        """A model from the present parameters (not yet reset)."""
         check_model(self.kinematics, "parameter kinematics")
-        robot = load_robot(self.robot_file, m=M)
+        m = self._m
+        robot = load_robot(self.robot_file, m=m) if self.robot_file else self._built_robot
         errors = preset_errors(self.preset, robot) if self.preset else errors_from_robot(robot)
-        anchor, zero = errors.arrays(M)
+        anchor, zero = errors.arrays(m)
         errors = replace(
             errors,
-            anchor=anchor + self.anchor_error.reshape(M, 3),
+            anchor=anchor + self.anchor_error.reshape(m, 3),
             zero_offset=zero + self.zero_offset,
             k_c_rel=errors.k_c_rel + self.k_c_rel,
             mass=errors.mass + self.mass_error,
         )
         drive, sensor = self._loop_parameters(robot)
-        x0 = self.x0.copy()
-        if np.array_equal(self.l_cmd, _L_START) and np.any(x0 != 0.0):
-            self.l_cmd[:] = inverse_kinematics(robot, x0, self.kinematics).l
         model = PlantModel(
             robot,
-            x0=x0,
+            x0=self.x0.copy(),
             errors=errors,
             drive=drive,
             sensor=sensor,
@@ -187,18 +282,7 @@ class CdprPlant(FmuSlave):
             internal_step=self.internal_step,
         )
         model.actuation = int(self.actuation)
-        self._apply_inputs(model)
-        try:
-            model.reset(self.l_cmd.copy())
-        except PlantStateError as exc:
-            raise PlantStateError(
-                f"no static equilibrium for the initial command (initial pose x0 = "
-                f"{np.round(x0, 4).tolist()}, l_cmd = {np.round(self.l_cmd, 4).tolist()} m; "
-                f"is x0 inside the frame and the workspace?): {exc}"
-            ) from exc
-        model.f_cmd = self.f_cmd  # reset set the equilibrium forces; the host's value counts
-        self.model = model
-        self._bind(model)
+        return model
 
     def _loop_parameters(self, robot: Any) -> tuple[DriveParams, SensorParams]:
         """Drive and sensor sets: the preset or the robot file's tables, with the parameters
@@ -251,6 +335,8 @@ class CdprPlant(FmuSlave):
     def get_real(self, vrs: list[int]) -> list[float]:
         """Outputs in one gather from the model's output block (a master reads them every
         step); anything else through FmuSlave."""
+        if self.model is None:  # before the end of initialization: FmuSlave's getter
+            return super().get_real(vrs)
         idx = self._gets.get(tuple(vrs), False)
         if idx is False:
             at = self._outputs_at
@@ -285,3 +371,8 @@ class CdprPlant(FmuSlave):
         """Restore the model's state vector."""
         if state is not None and self.model is not None:
             self.model.set_state(state)
+
+
+def _frozen(value: Any) -> Any:
+    """A value as a comparable key (arrays by their bytes: -0.0 and NaN payloads count)."""
+    return value.tobytes() if isinstance(value, np.ndarray) else value

@@ -61,6 +61,12 @@ class OpenFmu:
         return [m for status, _, m in self.messages if status >= 3]
 
 
+#: every FMI callback structure handed to an FMU, kept for the life of the process: an FMU
+#: binary may keep the logger it was last given in a C global (pythonfmu's wrapper does), and a
+#: later FMU logging an error through a freed callback crashes the process (SIGSEGV, seen with gdb)
+_CALLBACKS_KEEP_ALIVE: list[object] = []
+
+
 @pytest.fixture
 def open_fmu(tmp_path: Path) -> Iterator[Callable[..., OpenFmu]]:
     """Factory: ``open_fmu(path, name="inst")`` -> an instantiated, not yet initialized FMU."""
@@ -70,7 +76,6 @@ def open_fmu(tmp_path: Path) -> Iterator[Callable[..., OpenFmu]]:
     from sims.cosim.master import fmi2_callbacks
 
     opened: list[OpenFmu] = []
-    keep_alive: list[object] = []
 
     def factory(path: Path, name: str = "inst") -> OpenFmu:
         md = read_model_description(str(path))
@@ -86,7 +91,7 @@ def open_fmu(tmp_path: Path) -> Iterator[Callable[..., OpenFmu]]:
         callbacks = fmi2_callbacks(
             lambda _name, status, category, text: handle.messages.append((status, category, text))
         )
-        keep_alive.append(callbacks)
+        _CALLBACKS_KEEP_ALIVE.append(callbacks)
         fmu.instantiate(callbacks=callbacks, loggingOn=True)
         opened.append(handle)
         return handle

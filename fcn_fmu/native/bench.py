@@ -56,6 +56,9 @@ def _fmpy_step_us(fmu: Path, steps: int, unzip_dir: Path) -> float:
     outputs = [vr[f"l_cmd[{i}]"] for i in range(1, m + 1)]
     outputs += [vr[f"{name}[{i}]"] for name in ("alpha", "beta") for i in range(1, k + 1)]
     outputs += [vr[name] for name in ("p", "f_mean", "alpha_norm", "beta_norm")]
+    start = {v.name: v.start for v in md.modelVariables}
+    f_ref = float(start["f_ref"])
+    swing = 0.4 * (float(start["f_max"]) - float(start["f_min"]))  # N: 6 N on the Mini
     slave = FMU2Slave(
         guid=md.guid,
         unzipDirectory=extract(str(fmu), unzipdir=str(unzip_dir)),
@@ -72,7 +75,7 @@ def _fmpy_step_us(fmu: Path, steps: int, unzip_dir: Path) -> float:
         for n in range(steps + 200):
             t = n * h
             values = [0.05 * math.sin(3.0 * t), 0.03 * math.cos(2.0 * t), 0.0, 0.0, 0.0, 0.0]
-            values += [17.5 + 6.0 * math.sin(3.0 * t + 0.7 * i) for i in range(m)] + [17.5]
+            values += [f_ref + swing * math.sin(3.0 * t + 0.7 * i) for i in range(m)] + [f_ref]
             t0 = time.perf_counter_ns()
             slave.setReal(inputs, values)
             slave.doStep(currentCommunicationPoint=t, communicationStepSize=h)
@@ -85,17 +88,37 @@ def _fmpy_step_us(fmu: Path, steps: int, unzip_dir: Path) -> float:
     return statistics.median(samples)
 
 
+def _check_built_for(fmu: Path, robot_file: str | Path) -> None:
+    from cdpr.robot import load_robot
+
+    from .interface import built_for, robot_record
+
+    name, sha256 = robot_record(load_robot(robot_file))
+    built = built_for(zipfile.ZipFile(fmu).read("modelDescription.xml"))
+    if built.get("robot_sha256") != sha256:
+        raise ValueError(
+            f"{fmu} was built for robot {built.get('robot_name')!r} (SHA-256 "
+            f"{built.get('robot_sha256')}), not for {robot_file} ({name!r}, SHA-256 {sha256})"
+        )
+
+
 def measure_native_step(
-    fmu: str | Path | None = None, cycles: int = 20000, fmu_steps: int = 5000
+    fmu: str | Path | None = None,
+    cycles: int = 20000,
+    fmu_steps: int = 5000,
+    robot_file: str | Path | None = None,
 ) -> dict[str, float]:
     """Measure FcnControllerNative's cycle and step times, us (see the module docstring).
 
     Parameters
     ----------
-    fmu : a built FcnControllerNative.fmu (with binaries/linux64); None: build one in a
-        temporary folder.
+    fmu : a built FcnControllerNative.fmu (with binaries/linux64); None: build one for
+        ``robot_file`` in a temporary folder.
     cycles : cycles timed in C (and C-side fmi2DoSteps).
     fmu_steps : communication steps timed through fmpy.
+    robot_file : robot TOML file of the FMU built when ``fmu`` is None (None: the shipped
+        IPAnema Mini). Given with ``fmu``, the FMU must have been built for it (its recorded
+        robot SHA-256), else ValueError.
 
     Returns
     -------
@@ -104,8 +127,10 @@ def measure_native_step(
     with tempfile.TemporaryDirectory(prefix="fcn_native_bench_") as tmp:
         tmp = Path(tmp)
         if fmu is None:
-            fmu = build_native_fmu(tmp / "fmu")
+            fmu = build_native_fmu(tmp / "fmu", robot_file)
         fmu = Path(fmu)
+        if robot_file is not None:
+            _check_built_for(fmu, robot_file)
         sources = extract_sources(fmu, tmp / "unpacked")
         driver = compile_driver(sources, tmp / "fcn_driver")
         proc = subprocess.run(

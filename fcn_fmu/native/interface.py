@@ -32,6 +32,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
+from cdpr.forces import home_pretension
 from cdpr.robot import N_DOF, Robot
 from fmu_common.model_description import fix_model_description
 
@@ -42,6 +43,11 @@ __all__ = [
     "python_interface",
     "native_interface",
     "check_python_interface",
+    "resized_interface",
+    "robot_record",
+    "VENDOR_TOOL",
+    "built_for",
+    "initial_dependencies",
     "model_description",
     "config_header",
     "variables_header",
@@ -176,8 +182,9 @@ _SCALARS = {
 }
 
 
-def _vectors(m: int) -> dict[str, tuple[str, int]]:
-    k = m - N_DOF
+def _vectors(m: int, n: int = N_DOF) -> dict[str, tuple[str, int]]:
+    """The interface's vectors for m cables and n degrees of freedom: (causality, size)."""
+    k = m - n
     return {
         "x_des": ("input", 6),
         "f": ("input", m),
@@ -210,9 +217,10 @@ def _base(name: str) -> tuple[str, tuple[int, ...]]:
     return match.group(1), indices
 
 
-def check_python_interface(variables: list[Variable], m: int) -> None:
-    """Raise NativeInterfaceError unless the C code implements exactly these variables."""
-    vectors = _vectors(m)
+def check_python_interface(variables: list[Variable], m: int, n: int = N_DOF) -> None:
+    """Raise NativeInterfaceError unless the C code implements exactly these variables (for m
+    cables and n degrees of freedom: alpha and beta have m - n elements)."""
+    vectors = _vectors(m, n)
     seen: dict[str, list[int]] = {}
     unknown = []
     for var in variables:
@@ -251,11 +259,50 @@ def check_python_interface(variables: list[Variable], m: int) -> None:
         if not vrs or len(vrs) != size or vrs != list(range(vrs[0], vrs[0] + size)):
             raise NativeInterfaceError(
                 f"FcnController's vector {base} must have {size} elements with consecutive value "
-                f"references (m = {m}), got value references {vrs}"
+                f"references (m = {m}, n = {n}), got value references {vrs}"
             )
     missing = [name for name in _SCALARS if name not in seen]
     if missing:
         raise NativeInterfaceError(f"FcnController lacks variables the C code needs: {missing}")
+
+
+_OF_SIZE = re.compile(r"\((\d+) of (\d+)\)$")
+
+
+def resized_interface(variables: list[Variable], m: int, n: int = N_DOF) -> list[Variable]:
+    """FcnController's interface ``variables`` (any m, n) for ``m`` cables and ``n`` degrees of
+    freedom (6 spatial, 3 planar; the pose x_des stays spatial, 6 elements).
+
+    Every vector of :func:`_vectors` is replaced, at the place of its first element, by the
+    elements 1 .. size for ``m`` and ``n`` (description "... (i of size)", the first element's
+    start value and value); the value references are then 0, 1, ... in that order. For the
+    interface's own m and n the result equals ``variables``.
+    """
+    if m <= n:
+        raise NativeInterfaceError(
+            f"FCN needs a redundantly-constrained robot: m > n = {n} cables, got m = {m}"
+        )
+    vectors = _vectors(m, n)
+    elements: dict[str, list[Variable]] = {}
+    for var in variables:
+        base, idx = _base(var.name)
+        if base in vectors and len(idx) == 1:
+            elements.setdefault(base, []).append(var)
+    out: list[Variable] = []
+    for var in variables:
+        base, idx = _base(var.name)
+        if base not in vectors or len(idx) != 1:
+            out.append(replace(var, vr=len(out)))
+            continue
+        if var is not elements[base][0]:
+            continue
+        size = vectors[base][1]
+        for i in range(1, size + 1):
+            # element i of the template (its unit, start, value), its last one beyond its size
+            like = elements[base][min(i, len(elements[base])) - 1]
+            description = _OF_SIZE.sub(f"({i} of {size})", like.description)
+            out.append(replace(like, name=f"{base}[{i}]", vr=len(out), description=description))
+    return out
 
 
 def _robot_extras(robot: Robot, first_vr: int) -> list[Variable]:
@@ -318,32 +365,46 @@ def native_interface(robot: Robot) -> list[Variable]:
     """The variables of FcnControllerNative.fmu for ``robot``: FcnController.fmu's (value
     references unchanged; robot-dependent start values from ``robot``), then the robot parameters.
 
-    Raises NativeInterfaceError if ``robot.m`` differs from the Python interface's m (it is
-    fixed by ``fcn_fmu.slave``) or the Python interface has variables the C code lacks.
+    FcnController.fmu's interface is the template: built for ``robot.m`` cables, its vectors
+    (``f[1..m]``, ``l_cmd[1..m]``, ``alpha[1..m-n]``, ``beta[1..m-n]``) get the robot's sizes
+    and the value references are renumbered in the same order (:func:`resized_interface`), which
+    for the Python FMU's own m is that interface unchanged.
+
+    A spatial robot (n = 6) or a planar one (n = 3): the pose ``x_des[1..6]`` stays spatial,
+    alpha and beta get m - n elements (the C code's FCN_N and FCN_DOF_ROWS, :func:`config_header`).
+
+    Raises NativeInterfaceError if the robot has m <= n cables or the Python interface has
+    variables the C code lacks.
     """
     python = python_interface()
     m_python = sum(1 for v in python if _base(v.name)[0] == "f")
-    if robot.m != m_python:
-        raise NativeInterfaceError(
-            f"robot {robot.name!r} has m = {robot.m} cables; FcnController.fmu's interface "
-            f"(f[1..m], l_cmd[1..m]) is built for m = {m_python}, and the native FMU keeps that "
-            "interface"
-        )
-    check_python_interface(python, robot.m)
+    n_python = m_python - sum(1 for v in python if _base(v.name)[0] == "alpha")
+    check_python_interface(python, m_python, n_python)
     if [v.vr for v in python] != list(range(len(python))):
         raise NativeInterfaceError("FcnController's value references are not 0 .. n-1")
+    python = resized_interface(python, robot.m, robot.n)
+    # the inputs start as the loop does, as FcnController.fmu's: at home, with the forces the
+    # plant is calibrated to there
+    f_home, x_home = home_pretension(robot), robot.spatial_pose(robot.home)
     out = []
     for var in python:
         base, idx = _base(var.name)
         value = var.value
         if base in _ROBOT_STARTS:
             value = float(_ROBOT_STARTS[base](robot))
-        elif base == "f" and idx:
-            value = float(robot.f_ref)
+        elif base == "f" and idx:  # as FcnController.fmu has it (pythonfmu writes "%.16g")
+            value = float(f"{f_home[idx[0] - 1]:.16g}")
+        elif base == "x_des" and idx:
+            value = float(x_home[idx[0] - 1])
         elif base == "f_mean":
             value = float(robot.f_ref)
         start = value if var.start is not None else None
         description = _ERROR_CODE_DESCRIPTION if base == "_error_code" else var.description
+        if base == "robot_file":
+            description = (
+                f"must stay empty: the robot is the parameters a, b, pulley_radius, swivel_axis "
+                f"(start values: robot {robot.name}, m = {robot.m}, of the build)"
+            )
         out.append(replace(var, start=start, value=value, description=description))
     return out + _robot_extras(robot, len(out))
 
@@ -376,14 +437,17 @@ def model_description(robot: Robot, variables: list[Variable], source_digest: st
     ``source_digest`` (the C sources'), so it changes with either and only with them."""
     slave = _python_slave()
     root = slave.to_xml()
+    # the Python slave's ModelStructure indexes its own variables: rebuilt below for these
+    root.remove(root.find("ModelStructure"))
     root.attrib.pop("generationDateAndTime", None)
     root.set("modelName", MODEL_IDENTIFIER)
     root.set("guid", _GUID_PLACEHOLDER)
     root.set("generationTool", "cdpr-fcn fcn_fmu.native")
+    robot_name, robot_sha256 = robot_record(robot)
     root.set(
         "description",
-        f"{type(slave).description}; C99 source-code FMU (no Python needed), robot {robot.name}, "
-        f"m = {robot.m} cables",
+        f"{type(slave).description}; C99 source-code FMU (no Python needed), built for robot "
+        f"{robot_name} (m = {robot.m} cables, n = {robot.n}; robot file SHA-256 {robot_sha256})",
     )
     cosim = root.find("CoSimulation")
     cosim.attrib.clear()
@@ -417,9 +481,121 @@ def model_description(robot: Robot, variables: list[Variable], source_digest: st
     xml = fix_model_description(
         ET.tostring(root), can_get_and_set_state=True, can_serialize_state=True
     )
+    root = ET.fromstring(xml)
+    set_vendor_annotation(root, robot)
+    _set_model_structure(root, variables)
+    ET.indent(root, space="  ")
+    xml = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
     digest = hashlib.sha256(xml + source_digest.encode()).hexdigest()
     guid = "{" + str(uuid.UUID(digest[:32])) + "}"
     return xml.replace(_GUID_PLACEHOLDER.encode(), guid.encode())
+
+
+VENDOR_TOOL = "cdpr-fcn"
+"""The ``<VendorAnnotations><Tool name=...>`` of the project's FMUs; its one child element
+``<Robot robot_name=... robot_sha256=... m=... n=.../>`` records the robot of the build (the
+FMI 2.0 schema allows ``Tool`` the ``name`` attribute only, and one child element of any kind)."""
+
+
+def robot_record(robot: Robot) -> tuple[str, str]:
+    """(robot name, SHA-256 hex digest of the robot file's bytes) of ``robot``.
+
+    The digest is of the file the robot was read from (``robot.source``); a robot not read from
+    a file (``Robot.from_dict``) is refused: the record could not name what it was built from.
+    """
+    from pathlib import Path
+
+    path = Path(robot.source)
+    if not path.is_file():
+        raise NativeInterfaceError(
+            f"robot {robot.name!r} was not read from a file (source {robot.source!r}); the FMU "
+            "records the SHA-256 of its robot file, so build it from one"
+        )
+    return robot.name, hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def set_vendor_annotation(root: ET.Element, robot: Robot) -> None:
+    """Record ``robot`` (name, file SHA-256) in a modelDescription as
+    VendorAnnotations/Tool name="cdpr-fcn"/Robot, replacing any VendorAnnotations there."""
+    name, sha256 = robot_record(robot)
+    old = root.find("VendorAnnotations")
+    if old is not None:
+        root.remove(old)
+    annotations = ET.Element("VendorAnnotations")
+    tool = ET.SubElement(annotations, "Tool", name=VENDOR_TOOL)
+    ET.SubElement(
+        tool, "Robot", robot_name=name, robot_sha256=sha256, m=str(robot.m), n=str(robot.n)
+    )
+    # schema order: ... DefaultExperiment, VendorAnnotations, ModelVariables, ModelStructure
+    root.insert(list(root).index(root.find("ModelVariables")), annotations)
+
+
+def built_for(xml: bytes) -> dict[str, str]:
+    """The robot record of a model description (the attributes of
+    ``VendorAnnotations/Tool[@name="cdpr-fcn"]/Robot``: robot_name, robot_sha256, m, n); empty
+    if it has none."""
+    root = ET.fromstring(xml)
+    for tool in root.iterfind("VendorAnnotations/Tool"):
+        if tool.get("name") == VENDOR_TOOL:
+            robot = tool.find("Robot")
+            return dict(robot.attrib) if robot is not None else {}
+    return {}
+
+
+def initial_dependencies(variables: list[Variable]) -> dict[str, list[str]]:
+    """What each output depends on in Initialization Mode (names; the InitialUnknowns).
+
+    Before the first cycle the FMU outputs (fcn_fmi2.c, fcn_initial_outputs) what
+    FcnController.fmu does: l_cmd = the IK lengths of x_des (the PID is at rest, so
+    Delta l = 0), p = Eq. 12 and f_mean = Eq. 20 of the measured f, and alpha, beta and their
+    norms 0 (no cycle has run).
+
+    l_cmd[i] depends on cable i's geometry only, and on every pulley_radius (the pulley model is
+    used when any radius is > 0, cdpr.Robot.has_pulleys).
+    """
+    names = [v.name for v in variables]
+
+    def group(base: str) -> list[str]:
+        return [n for n in names if _base(n)[0] == base]
+
+    m = len(group("f"))
+    x_des, f = group("x_des"), group("f")
+    deps: dict[str, list[str]] = {}
+    for i in range(1, m + 1):
+        own = [f"a[{i},{j}]" for j in (1, 2, 3)] + [f"b[{i},{j}]" for j in (1, 2, 3)]
+        own += [f"swivel_axis[{i},{j}]" for j in (1, 2, 3)]
+        deps[f"l_cmd[{i}]"] = [*x_des, "kinematics", *own, *group("pulley_radius")]
+    for name in [*group("alpha"), *group("beta"), "alpha_norm", "beta_norm"]:
+        deps[name] = []
+    deps["f_mean"] = f
+    deps["p"] = [*f, "f_min", "f_max", "p_scale"]
+    outputs = [v.name for v in variables if v.causality == "output"]
+    if sorted(deps) != sorted(outputs):
+        raise NativeInterfaceError(
+            f"initial dependencies are given for {sorted(deps)}, the outputs are {sorted(outputs)}"
+        )
+    return {name: deps[name] for name in outputs}
+
+
+def _set_model_structure(root: ET.Element, variables: list[Variable]) -> None:
+    """ModelStructure with the true dependencies: Outputs depend on no input (the controller is
+    sampled: an output changes in fmi2DoStep only), InitialUnknowns as
+    :func:`initial_dependencies`."""
+    index = {v.name: i for i, v in enumerate(variables, start=1)}
+    old = root.find("ModelStructure")
+    if old is not None:
+        root.remove(old)
+    structure = ET.SubElement(root, "ModelStructure")
+    outputs = ET.SubElement(structure, "Outputs")
+    initial = ET.SubElement(structure, "InitialUnknowns")
+    for name, deps in initial_dependencies(variables).items():
+        ET.SubElement(outputs, "Unknown", index=str(index[name]), dependencies="")
+        ET.SubElement(
+            initial,
+            "Unknown",
+            index=str(index[name]),
+            dependencies=" ".join(str(i) for i in sorted(index[d] for d in deps)),
+        )
 
 
 def guid_of(xml: bytes) -> str:
@@ -444,8 +620,10 @@ def _c_double(value: float) -> str:
 
 
 def config_header(robot: Robot, variables: list[Variable], guid: str) -> str:
-    """config.h: model identifier, GUID, m and the value reference of every variable (of a
-    vector's first element: element i, j of a[i,j] is at VR_A + 3 (i - 1) + (j - 1))."""
+    """config.h: model identifier, GUID, m, n and the robot's degrees of freedom (FCN_DOF_ROWS:
+    its rows of the spatial pose and A^T, :attr:`cdpr.Robot.dof_index`), and the value reference
+    of every variable (of a vector's first element: element i, j of a[i,j] is at
+    VR_A + 3 (i - 1) + (j - 1))."""
     firsts: dict[str, int] = {}
     for var in variables:
         firsts.setdefault(_base(var.name)[0], var.vr)
@@ -465,6 +643,8 @@ def config_header(robot: Robot, variables: list[Variable], guid: str) -> str:
         f"#define FCN_GUID {_c_string(guid)}",
         f"#define FCN_ROBOT_NAME {_c_string(robot.name)}",
         f"#define FCN_M {robot.m}",
+        f"#define FCN_N {robot.n}",
+        f"#define FCN_DOF_ROWS {', '.join(str(i) for i in robot.dof_index)}",
         f"#define FCN_NUM_VARIABLES {len(variables)}",
         "",
         "/* value references (vectors: of element 1) */",

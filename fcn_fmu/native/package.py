@@ -70,8 +70,12 @@ WARNING_FLAGS = ("-Wall", "-Wextra", "-Wpedantic")
 """The warnings the sources are kept free of (tests add -Werror, in C99 and in C++)."""
 
 # -ffp-contract=off: no fused multiply-add, so that a cycle gives the Python reference's numbers
-# on targets with FMA (aarch64; x86-64 has none at the baseline ISA anyway).
-C_FLAGS = ("-std=c99", "-O2", "-fPIC", "-ffp-contract=off", "-fvisibility=hidden")
+# on targets with FMA (aarch64; x86-64 has none at the baseline ISA anyway). -O3: its loop
+# vectorization (baseline SSE2) keeps IEEE semantics, since without -ffast-math no sum is
+# reordered (the native == Python tests hold bit for bit); measured on the 12-cable cycle
+# (fcn_driver "time", best of 5, AMD EPYC): 2.20 us at -O2, 1.63 us at -O3 (the Mini: 1.09, 1.05).
+OPTIMIZE = "-O3"
+C_FLAGS = ("-std=c99", OPTIMIZE, "-fPIC", "-ffp-contract=off", "-fvisibility=hidden")
 
 
 class NativeBuildError(RuntimeError):
@@ -165,7 +169,7 @@ def compile_driver(
     sources: Path,
     output: Path,
     *,
-    optimize: str = "-O2",
+    optimize: str = OPTIMIZE,
     debug: bool = False,
     compiler: str | None = None,
 ) -> Path:
@@ -206,8 +210,12 @@ def build_native_fmu(
     ----------
     out_dir : folder for the FMU (created if missing).
     robot_file : robot TOML file (docs/robot-file.md) whose geometry, force limits, k_c, f_ref
-        and cycle time become the start values; None: the shipped IPAnema Mini. Its number of
-        cables must be FcnController.fmu's m (8), which the native FMU keeps.
+        and cycle time become the start values; None: the shipped IPAnema Mini. Any robot with
+        m > n cables, spatial (n = 6) or planar (n = 3; the pose x_des[1..6] stays spatial with
+        z, a, b locked at 0): the interface (f[1..m], l_cmd[1..m], alpha/beta[1..m-n]) and the C
+        code's FCN_M, FCN_N and FCN_DOF_ROWS are sized from it, and the modelDescription
+        records the robot's name and the SHA-256 of the file (description,
+        VendorAnnotations/Tool "cdpr-fcn").
     compile_binary : also build binaries/linux64/FcnControllerNative.so where that is possible
         (Linux x86-64 with a C compiler; a warning otherwise). False: a source-only FMU.
 

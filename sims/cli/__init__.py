@@ -67,7 +67,7 @@ def _leaves(p: argparse.ArgumentParser) -> list[argparse.ArgumentParser]:
 
 
 def _parser() -> argparse.ArgumentParser:
-    from . import bench, build, hil, run, sweep, tune, warmup, workspace
+    from . import bench, build, hil, robot, run, study, sweep, tune, warmup, workspace
 
     p = _Parser(
         prog="cdpr-fcn",
@@ -75,7 +75,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     _add_global_options(p, False)
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
-    for module in (workspace, bench, build, warmup, run, tune, hil, sweep):
+    for module in (workspace, bench, build, warmup, run, tune, hil, sweep, study, robot):
         module.register(sub)
     for leaf in _leaves(p):
         if leaf is not p:

@@ -8,19 +8,23 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from .common import emit, fmu_dir
+import numpy as np
+
+from .common import emit, fmu_dir, robot_fmus, robot_from
 
 
-def _settings(args: argparse.Namespace) -> Any:
+def _settings(args: argparse.Namespace, robot: Any = None) -> Any:
     from plant_fmu import PRESETS
-    from sims.experiments.scenarios import Settings
+    from sims.experiments.scenarios import Settings, check_preset
 
     # checked before building or running anything (the plant would refuse it at initialization)
-    if args.preset not in PRESETS:
+    if args.preset is not None and args.preset not in PRESETS:
         raise ValueError(
             f"unknown plant preset {args.preset!r}: use --preset with one of "
             f"{', '.join(sorted(PRESETS))}"
         )
+    if args.preset is not None:
+        check_preset(args.preset, robot)
     remote = {
         name: url
         for name, url in (("Plant", args.plant), ("Controller", args.controller_at))
@@ -34,7 +38,10 @@ def _settings(args: argparse.Namespace) -> Any:
             "--controller-fmu native replaces FcnController.fmu (IK and FCN); the MPC has no "
             "native FMU: use --controller ik or fcn"
         )
-    directory = fmu_dir(args.fmu_dir)
+    if robot is None:
+        directory = fmu_dir(args.fmu_dir or "build/fmus")
+    else:
+        robot, directory = robot_fmus(getattr(args, "robot", None), args.fmu_dir)
     if args.controller_fmu == "native" or args.command == "reproduce":  # reproduce compares
         _native_fmu(directory)
     return Settings(
@@ -44,7 +51,24 @@ def _settings(args: argparse.Namespace) -> Any:
         parameters=dict(args.set or ()),
         progress=None if not args.json else False,
         remote=remote,
+        robot=robot,
     )
+
+
+def _point(text: str) -> str | tuple[float, float, float]:
+    """``--position``/``--target``: a named point of the robot, or coordinates ``x,y,z`` (m; a
+    planar robot's three are its pose x, y (m), theta (rad))."""
+    if "," not in text:
+        return text.strip()
+    try:
+        xyz = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected a point name or x,y,z in m, got {text!r}"
+        ) from None
+    if len(xyz) != 3:
+        raise argparse.ArgumentTypeError(f"expected x,y,z (3 coordinates, m), got {text!r}")
+    return xyz  # type: ignore[return-value]
 
 
 def _native_fmu(directory: Path) -> None:
@@ -85,7 +109,7 @@ def _speed_warning(summary: dict[str, Any]) -> None:
     if ran < asked * (1.0 - 1e-9):
         print(
             f"cdpr-fcn run trajectory: warning: --speed {asked:g} m/s is not reached: with the "
-            f"acceleration limit {DEFAULT_A_MAX:g} m/s^2 over the line r0 -> {summary['target']} "
+            f"acceleration limit {DEFAULT_A_MAX:g} m/s^2 over the line home -> {summary['target']} "
             f"the peak speed that ran is {ran:.4g} m/s (reported as speed_peak)",
             file=sys.stderr,
         )
@@ -95,14 +119,30 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from sims.experiments import scenarios
 
     out = Path(args.out) if args.out else None
+    robot = robot_from(args.robot)
+    # the point and the payload are checked before anything is built
+    point = args.position if args.experiment == "disturbance" else args.target
+    pose = scenarios.pose_of(point, robot)  # an unknown name: ValueError listing the robot's
+    if args.experiment == "trajectory" and np.array_equal(pose, scenarios.robot_home(robot)):
+        raise ValueError(f"--target {args.target!r} is the home pose: the line has no length")
+    scenarios.robot_parameters(robot, args.controller)  # refuses the MPC on another robot
     if args.experiment == "disturbance":
-        mass = {} if args.mass is None else {"mass": args.mass}
+        mass = args.mass
+        if mass is None and not scenarios.is_mini(robot):
+            from sims.experiments.study import default_payload
+
+            try:
+                mass = default_payload(robot)
+            except ValueError as exc:  # no payload loads its cables, or none is too heavy
+                raise ValueError(
+                    f"robot {robot.name!r} has no default payload: {exc}: give it with --mass KG"
+                ) from None
         summary, _ = scenarios.disturbance(
-            args.position, args.controller, _settings(args), out_dir=out, **mass
+            point, args.controller, _settings(args, robot), out_dir=out, mass=mass
         )
     else:
         summary, _ = scenarios.trajectory(
-            args.target, args.speed, args.controller, _settings(args), out_dir=out
+            point, args.speed, args.controller, _settings(args, robot), out_dir=out
         )
         _speed_warning(summary)
     summary = {k: v for k, v in summary.items() if k != "poses"} | (
@@ -145,18 +185,29 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
-def _common_options(q: argparse.ArgumentParser) -> None:
-    """The options every run shares: FMUs, plant preset and parameters, remote components."""
+def _common_options(q: argparse.ArgumentParser, robot: bool = True) -> None:
+    """The options every run shares: robot, FMUs, plant preset and parameters, remote
+    components (``robot`` False: the IPAnema Mini only, no ``--robot``)."""
+    if robot:
+        q.add_argument(
+            "--robot",
+            metavar="FILE",
+            help="robot TOML file (default: the IPAnema Mini); its FMUs are built into "
+            "build/fmus-<sha8 of the file> unless --fmu-dir is given",
+        )
     q.add_argument(
         "--fmu-dir",
-        default="build/fmus",
+        default=None,
         metavar="DIR",
-        help="where the FMUs are (built there if missing)",
+        help="where the FMUs are (built there if missing; default build/fmus for the Mini, "
+        "build/fmus-<sha8> for another robot)",
     )
     q.add_argument(
         "--preset",
-        default="table2",
-        help="plant model-error preset (table2: IK drifts as in Table 2; none)",
+        default=None,
+        help="plant model-error preset: table2 (the Mini's fitted anchor errors: IK drifts as "
+        "in Table 2; the Mini's default, refused on any other robot) or none (another robot's "
+        "default)",
     )
     q.add_argument(
         "--set",
@@ -190,11 +241,18 @@ def _add_disturbance(rs: Any) -> None:
     """``run disturbance`` (Section 4.3)."""
     d = rs.add_parser(
         "disturbance",
-        help="place 2.916 kg on the platform and remove it (4.3)",
-        description="Hold the pose, settle, place 2.916 kg (ramped), settle, "
-        "remove it. Keys: f_mean, f_mean_w, p, p_w, dr_mm, alpha_settle_s.",
+        help="place a payload on the platform and remove it (4.3)",
+        description="Hold the pose, settle, place the payload (ramped; the Mini: 2.916 kg), "
+        "settle, remove it. Keys: f_mean, f_mean_w, p, p_w, dr_mm, alpha_settle_s, mass.",
     )
-    d.add_argument("--position", choices=("r0", "r1", "r2"), required=True)
+    d.add_argument(
+        "--position",
+        type=_point,
+        required=True,
+        metavar="NAME|X,Y,Z",
+        help="a named point of the robot file (the Mini: r0..r3 of Eq. 21; home) or x,y,z in m "
+        "(a planar robot: x,y,theta)",
+    )
     d.add_argument(
         "--controller",
         choices=("ik", "fcn"),
@@ -207,7 +265,10 @@ def _add_disturbance(rs: Any) -> None:
         "--mass",
         type=float,
         metavar="KG",
-        help="the weight placed on the platform (default: 2.916 kg, Section 4.3)",
+        help="the weight placed on the platform (default: the Mini's 2.916 kg, Section 4.3; "
+        "another robot: its [study] payload_mass, else half the largest payload for which its "
+        "home pose stays wrench-feasible; required where no payload loads the cables, as on a "
+        "planar robot in a horizontal plane)",
     )
     d.add_argument("--out", metavar="DIR", help="write the run's CSV and JSON summary here")
     _common_options(d)
@@ -218,12 +279,19 @@ def _add_trajectory(rs: Any) -> None:
     """``run trajectory`` (Section 4.4)."""
     t = rs.add_parser(
         "trajectory",
-        help="move from r0 to r1, r2 or r3 (4.4)",
-        description="From r0 to the target at peak speed V (0: the static case, "
-        "50 poses each measured at a stationary state), then 1 s at rest. Keys: "
+        help="move from home (the Mini: r0) to a named point or x,y,z (4.4)",
+        description="From the robot's home pose (the Mini: r0) to the target at peak speed V (0: "
+        "the static case, 50 poses each measured at a stationary state), then 1 s at rest. Keys: "
         "f_dev_mean, p_mean, p_max, pos_err_max_mm, alpha_settle_s, sim_s, wall_s.",
     )
-    t.add_argument("--target", choices=("r1", "r2", "r3"), required=True)
+    t.add_argument(
+        "--target",
+        type=_point,
+        required=True,
+        metavar="NAME|X,Y,Z",
+        help="a named point of the robot file (the Mini: r1, r2, r3 of Eq. 21) or x,y,z in m "
+        "(a planar robot: x,y,theta)",
+    )
     t.add_argument(
         "--speed",
         type=float,
@@ -256,7 +324,7 @@ def _add_reproduce(sub: Any) -> None:
         "doubles the IK/FCN runs' wall time), subset (the disturbance runs and the fastest "
         "trajectory per target) or none",
     )
-    _common_options(rp)
+    _common_options(rp, robot=False)
     rp.set_defaults(func=_cmd_reproduce)
 
 

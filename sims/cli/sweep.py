@@ -18,7 +18,7 @@ def register(sub: Any) -> None:
     docs/sweeps.md)."""
 
     def _cmd_sweep(args: argparse.Namespace) -> int:
-        result = cli_run(args, prepare_fmus=fmu_dir, log=lambda m: print(m, file=sys.stderr))
+        result = cli_run(args, prepare_fmus=_prepare, log=lambda m: print(m, file=sys.stderr))
         emit(result, args.json, cli_text)
         return 0
 
@@ -43,12 +43,25 @@ def register(sub: Any) -> None:
         metavar="N",
         help="worker processes of the local cluster (default 2; one thread each)",
     )
-    s.add_argument("--out", metavar="DIR", help="default: out/sweeps/<spec name>")
+    s.add_argument(
+        "--robot",
+        metavar="FILE",
+        help="robot TOML file (default: the IPAnema Mini): every point runs FMUs built for it "
+        "(build/fmus-<sha8 of the file> unless --fmu-dir is given), positions and targets are "
+        "its named points or x,y,z, every metric is judged by its limits and f_ref; presets "
+        "made for another robot (table2) and the MPC are refused",
+    )
+    s.add_argument(
+        "--out",
+        metavar="DIR",
+        help="default: out/sweeps/<spec name> (another robot: out/sweeps/<spec name>-<sha8>)",
+    )
     s.add_argument(
         "--fmu-dir",
-        default="build/fmus",
+        default=None,
         metavar="DIR",
-        help="the FMUs (built there once if missing; workers never build)",
+        help="the FMUs (built there once if missing; workers never build; default build/fmus, "
+        "another robot: build/fmus-<sha8>)",
     )
     s.add_argument(
         "--retry-failed", action="store_true", help="rerun the points that failed before"
@@ -69,29 +82,57 @@ def register(sub: Any) -> None:
     s.set_defaults(func=_cmd_sweep)
 
 
+def _prepare(directory: str | None, robot: Any = None) -> Path:
+    """The sweep's FMU directory, built for ``robot`` if needed (:func:`sims.cli.common.fmu_dir`;
+    ``directory`` None: the robot's own build directory)."""
+    from sims.experiments.scenarios import DEFAULT_FMU_DIR, robot_fmu_dir
+
+    if directory is None:
+        return fmu_dir(robot_fmu_dir(robot, DEFAULT_FMU_DIR), robot, explicit=False)
+    return fmu_dir(directory, robot)
+
+
 def cli_run(
     args: Any,
-    prepare_fmus: Callable[[str], Path] | None = None,
+    prepare_fmus: Callable[..., Path] | None = None,
     log: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """``cdpr-fcn sweep``: the spec ``args.spec`` (a file, or a shipped spec's name),
-    ``--scheduler``, ``--workers``, ``--out``, ``--fmu-dir`` (built once by ``prepare_fmus`` if
-    missing), ``--retry-failed``, ``--quick``, ``--compare-serial``, ``--json``.
+    ``--robot`` (checked against the spec before anything is built,
+    :func:`sims.experiments.sweep.for_robot`), ``--scheduler``, ``--workers``, ``--out``,
+    ``--fmu-dir`` (built once by ``prepare_fmus(fmu_dir)``, or for another robot than the Mini
+    ``prepare_fmus(fmu_dir, robot)``, if missing), ``--retry-failed``, ``--quick``,
+    ``--compare-serial``, ``--json``.
     """
-    from sims.experiments.sweep import load_spec, quick_spec, resolve_spec, run_sweep
+    from sims.experiments.scenarios import DEFAULT_FMU_DIR, is_mini, robot_fmu_dir, robot_hash
+    from sims.experiments.sweep import for_robot, load_spec, quick_spec, resolve_spec, run_sweep
+
+    from .common import robot_from
 
     for name in ("distributed", "distributed.scheduler", "distributed.worker"):
         logging.getLogger(name).setLevel(logging.WARNING)
     spec = load_spec(resolve_spec(args.spec))
     if getattr(args, "quick", False):
         spec = quick_spec(spec)
+    robot = robot_from(getattr(args, "robot", None))
+    mini = is_mini(robot)
+    spec = for_robot(spec, robot)  # refusals (preset, MPC, points) before any build
     if args.workers is not None and args.workers < 1:
         raise ValueError("--workers must be >= 1")
     workers = args.workers or 2
-    out = Path(args.out) if args.out else Path("out/sweeps") / spec.name
+    if args.out:
+        out = Path(args.out)
+    else:
+        out = Path("out/sweeps") / (spec.name if mini else f"{spec.name}-{robot_hash(robot)[:8]}")
     redirect = stdout_to_stderr() if args.json else contextlib.nullcontext()
     with redirect:
-        fmu_dir = prepare_fmus(args.fmu_dir) if prepare_fmus else Path(args.fmu_dir)
+        if mini:
+            directory = args.fmu_dir or str(DEFAULT_FMU_DIR)
+            fmu_dir = prepare_fmus(directory) if prepare_fmus else Path(directory)
+        elif prepare_fmus:
+            fmu_dir = prepare_fmus(args.fmu_dir, robot)
+        else:
+            fmu_dir = Path(args.fmu_dir or robot_fmu_dir(robot, DEFAULT_FMU_DIR))
         if args.scheduler and args.workers:
             (log or (lambda m: print(m, file=sys.stderr)))(
                 "sweep: --workers is ignored with --scheduler"
@@ -111,8 +152,10 @@ def cli_run(
 def cli_text(r: Mapping[str, Any]) -> str:
     """The human-readable summary of a sweep."""
     rate = "" if r["points_per_min"] is None else f", {r['points_per_min']:.1f} points/min"
+    on = f" on {r['robot']} (limits {r['f_min']:g}-{r['f_max']:g} N, f_ref {r['f_ref']:g} N)"
     lines = [
-        f"sweep {r['spec']} ({r['experiment']}): {r['points']} points: {r['done']} done, "
+        f"sweep {r['spec']} ({r['experiment']}){on if 'robot' in r else ''}: "
+        f"{r['points']} points: {r['done']} done, "
         f"{r['failed']} failed, {r['skipped']} from the cache; {r['wall_s']:.1f} s on "
         f"{r['workers']} worker(s){rate}",
         f"table: {r['table']} ({r['rows_ok']} ok, {r['rows_failed']} failed)",

@@ -5,9 +5,10 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable, Mapping
+from pathlib import Path
 from typing import Any
 
-from .common import emit
+from .common import emit, robot_fmus, robot_from
 
 
 def register(sub: Any) -> None:
@@ -74,13 +75,39 @@ def register(sub: Any) -> None:
         help="model order (continuous P-only: 2 or 3; PI path: 1 or 2; the discrete model "
         "chooses its orders by BIC)",
     )
-    t.add_argument("--fmu-dir", default="build/fmus", metavar="DIR", help="built FMUs")
-    t.add_argument("--f-ref0", type=float, default=15.0, help="f_ref before the step (N)")
-    t.add_argument("--f-ref1", type=float, default=20.0, help="f_ref after the step (N)")
+    t.add_argument(
+        "--robot",
+        metavar="FILE",
+        help="robot TOML file (default: the IPAnema Mini): the step runs on its plant (FMUs "
+        "built into build/fmus-<sha8> unless --fmu-dir is given)",
+    )
+    t.add_argument(
+        "--fmu-dir",
+        default=None,
+        metavar="DIR",
+        help="built FMUs (default build/fmus for the Mini, build/fmus-<sha8> for another robot)",
+    )
+    t.add_argument(
+        "--f-ref0",
+        type=float,
+        default=None,
+        help="f_ref before the step (N; default f_ref - (f_max - f_min)/6: 15 on the Mini)",
+    )
+    t.add_argument(
+        "--f-ref1",
+        type=float,
+        default=None,
+        help="f_ref after the step (N; default f_ref + (f_max - f_min)/6: 20 on the Mini)",
+    )
     t.add_argument("--t-step", type=float, default=1.0, help="time of the step (s)")
     t.add_argument("--t-end", type=float, default=3.0, help="end of the experiment (s)")
     t.add_argument(
-        "--position", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("X", "Y", "Z")
+        "--position",
+        type=float,
+        nargs=3,
+        default=None,
+        metavar=("X", "Y", "Z"),
+        help="where the platform rests (m; default the robot's home)",
     )
     t.add_argument("--plot", metavar="FILE.png", help="step fit and Bode plot of H = R G")
     t.add_argument(
@@ -100,6 +127,14 @@ def cli_run(args: Any, log: Callable[[str], None] | None = None) -> dict[str, An
     ``--k-i-step KI`` selects the PI identification path (the experiment's loop is closed by
     ``K_p_step + KI / s``; co-simulated with ``K_p_step`` default :data:`DEFAULT_PI_STEP`)."""
     from sims.experiments.figures import plot_tuning
+    from sims.experiments.scenarios import (
+        Settings,
+        is_mini,
+        loop_path,
+        robot_home,
+        robot_parameters,
+    )
+    from sims.experiments.study import tuning_step
     from sims.experiments.tuning import (
         DEFAULT_K_P_STEP,
         DEFAULT_PI_STEP,
@@ -121,6 +156,21 @@ def cli_run(args: Any, log: Callable[[str], None] | None = None) -> dict[str, An
     if sum(v is not None for v in free.values()) > 1:
         raise TuningError("give only one of --k-i, --k-d, --gain-margin-db, --w-pc")
     k_i_step = getattr(args, "k_i_step", None)
+    robot_file = getattr(args, "robot", None)
+    robot = robot_from(robot_file)
+    step0, step1 = tuning_step(robot)
+    f_ref0 = step0 if getattr(args, "f_ref0", None) is None else args.f_ref0
+    f_ref1 = step1 if getattr(args, "f_ref1", None) is None else args.f_ref1
+    position = tuple(robot_home(robot)[:3]) if args.position is None else tuple(args.position)
+    system, extra = None, {}
+    fmu_dir = args.fmu_dir
+    if not is_mini(robot) and not args.from_csv:  # the robot's loop and FMUs
+        robot, fmu_dir = robot_fmus(robot_file, fmu_dir)
+        extra = robot_parameters(robot, "fcn", fmu_dir)
+        extra.pop("Controller.f_ref", None)  # the step drives it
+        extra["Plant.preset"] = "none"
+        system = loop_path(Settings(fmu_dir=Path(fmu_dir), robot=robot))
+    fmu_dir = fmu_dir or "build/fmus"
     if args.from_csv:
         if args.k_p_step is None:
             raise TuningError(
@@ -130,20 +180,21 @@ def cli_run(args: Any, log: Callable[[str], None] | None = None) -> dict[str, An
         data = read_step_csv(args.from_csv)
     else:
         if log:
-            log(f"running the step experiment in the co-simulation (FMUs in {args.fmu_dir})")
+            log(f"running the step experiment in the co-simulation (FMUs in {fmu_dir})")
         if k_i_step is not None:
             kp = args.k_p_step if args.k_p_step is not None else DEFAULT_PI_STEP["K_p"]
         else:
             kp = args.k_p_step if args.k_p_step is not None else DEFAULT_K_P_STEP
         data = run_step_experiment(
             kp,
-            args.f_ref0,
-            args.f_ref1,
+            f_ref0,
+            f_ref1,
             args.t_step,
             args.t_end,
-            tuple(args.position),
-            args.fmu_dir,
-            parameters={"Controller.K_i": k_i_step} if k_i_step is not None else None,
+            position,
+            fmu_dir,
+            system=system,
+            parameters={**extra, **({"Controller.K_i": k_i_step} if k_i_step is not None else {})},
         )
     order = args.order if args.order == "auto" else int(args.order)
     result = tune(
@@ -165,21 +216,30 @@ def cli_run(args: Any, log: Callable[[str], None] | None = None) -> dict[str, An
             log("closed-loop step of f_ref with the designed gains (co-simulation)")
         chk = closed_loop_step(
             {k: result[k] for k in ("K_p", "K_i", "K_d", "T_f")},
-            args.f_ref0,
-            args.f_ref1,
-            position=tuple(args.position),
-            fmu_dir=args.fmu_dir,
+            f_ref0,
+            f_ref1,
+            position=position,
+            fmu_dir=fmu_dir,
+            system=system,
+            parameters=extra,
         )
         result["check"] = {k: v for k, v in chk.items() if k != "data"}
-    return public(result)
+    out = public(result)
+    out["robot"] = robot.name
+    if not is_mini(robot):  # the paper's values are the Mini's: not shown beside another robot
+        out.pop("paper", None)
+    return out
 
 
 def cli_text(res: Mapping[str, Any]) -> str:
-    """Human-readable report, with the paper's values beside."""
-    p = res["paper"]
+    """Human-readable report, with the paper's values beside (the Mini only)."""
+    p = res.get("paper")
 
     def f(v: Any, fmt: str) -> str:
         return "inf" if v is None else format(v, fmt)
+
+    def ref(key: str, fmt: str) -> str:  # the paper's value, beside the Mini's only
+        return "" if p is None else format(p[key], fmt)
 
     mdl = res["model"]
     if mdl.get("model_class") == "discrete":
@@ -216,15 +276,16 @@ def cli_text(res: Mapping[str, Any]) -> str:
         ),
         f"design: w_gc = {res['w_gc_design']:g} rad/s, phi_m = {res['phi_m_design']:g} deg, "
         f"T_f = {res['T_f'] * 1e3:g} ms, free parameter fixed by {res['mode']}",
-        f"{'':>18} {'tool':>10} {'paper':>10}",
-        f"{'K_p':>18} {res['K_p']:>10.4g} {p['K_p']:>10.4g}",
-        f"{'K_i (1/s)':>18} {res['K_i']:>10.4g} {p['K_i']:>10.4g}",
-        f"{'K_d (s)':>18} {res['K_d']:>10.4g} {p['K_d']:>10.4g}",
+        f"{'':>18} {'tool':>10} {'paper' if p is not None else '':>10}",
+        f"{'K_p':>18} {res['K_p']:>10.4g} {ref('K_p', '>10.4g')}",
+        f"{'K_i (1/s)':>18} {res['K_i']:>10.4g} {ref('K_i', '>10.4g')}",
+        f"{'K_d (s)':>18} {res['K_d']:>10.4g} {ref('K_d', '>10.4g')}",
         f"{'gain margin (dB)':>18} {f(res['gain_margin_db'], '>10.3g')} "
-        f"{p['gain_margin_db']:>10.3g}",
-        f"{'w_pc (rad/s)':>18} {f(res['w_pc'], '>10.4g')} {p['w_pc']:>10.4g}",
-        f"{'phase margin (deg)':>18} {f(res['phase_margin_deg'], '>10.4g')} {p['phi_m']:>10.4g}",
-        f"{'w_gc (rad/s)':>18} {f(res['w_gc'], '>10.4g')} {p['w_gc']:>10.4g}",
+        f"{ref('gain_margin_db', '>10.3g')}",
+        f"{'w_pc (rad/s)':>18} {f(res['w_pc'], '>10.4g')} {ref('w_pc', '>10.4g')}",
+        f"{'phase margin (deg)':>18} {f(res['phase_margin_deg'], '>10.4g')} "
+        f"{ref('phi_m', '>10.4g')}",
+        f"{'w_gc (rad/s)':>18} {f(res['w_gc'], '>10.4g')} {ref('w_gc', '>10.4g')}",
         f"{'GM, FMU PID (dB)':>18} {f(res['margins_discrete']['gain_margin_db'], '>10.3g')} "
         f"{'':>10} (the discrete PID FcnController.fmu runs, at "
         f"{f(res['margins_discrete']['w_pc'], '.4g')} rad/s)",

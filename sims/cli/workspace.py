@@ -9,30 +9,73 @@ from typing import Any
 from .common import emit, robot_from
 
 
+def _robot_report(robot: Any, kinematics: str, method: str, mass: float | None) -> dict[str, Any]:
+    """The border along the lines from the robot's home through its named points: JSON keys
+    the point names (mm, 0.1 mm; None: feasible up to the frame), ``line_end_mm`` their
+    distances from home, ``kinematics``, ``method``, ``mass``."""
+    from sims.experiments.study import border_lines
+
+    rows = border_lines(robot, kinematics, method, mass)
+    out: dict[str, Any] = {
+        b["point"]: None if b["border_mm"] is None else round(b["border_mm"], 1) for b in rows
+    }
+    out.update(
+        kinematics=kinematics,
+        method=method,
+        mass=float(robot.mass if mass is None else mass),
+        line_end_mm={b["point"]: round(b["line_mm"], 1) for b in rows},
+    )
+    return out
+
+
 def _cmd_workspace(args: argparse.Namespace) -> int:
     from cdpr.workspace import workspace_report
+    from sims.experiments.scenarios import is_mini
 
     robot = robot_from(args.robot)
-    result = workspace_report(robot, kinematics=args.kinematics, method=args.method, mass=args.mass)
-    if args.plot:
-        from sims.experiments.figures import plot_workspace
-
-        plot_workspace(
-            robot, result, args.plot, kinematics=args.kinematics, method=args.method, mass=args.mass
+    mini = is_mini(robot)
+    if mini:  # the paper's lines r0 -> r1, r2, r3 with its values beside
+        result = workspace_report(
+            robot, kinematics=args.kinematics, method=args.method, mass=args.mass
         )
+    else:
+        result = _robot_report(robot, args.kinematics, args.method, args.mass)
+    names = list(result["line_end_mm"])
+    if args.plot:
+        from sims.experiments import figures
+
+        if mini:
+            figures.plot_workspace(
+                robot,
+                result,
+                args.plot,
+                kinematics=args.kinematics,
+                method=args.method,
+                mass=args.mass,
+            )
+        else:
+            rows = [
+                {"point": k, "border_mm": result[k], "line_mm": result["line_end_mm"][k]}
+                for k in names
+            ]
+            figures.plot_study_border(robot, rows, args.plot)
         result["plot"] = str(args.plot)
 
     def text(res: dict[str, Any]) -> str:
         lines = [
             f"wrench-feasible workspace of {robot.name} ({args.kinematics} kinematics, "
             f"{args.method}, platform mass {res['mass']:.3f} kg)",
-            "distance from r0 to the workspace border along the line through:",
+            f"distance from {'r0' if mini else 'home'} to the workspace border along the line "
+            "through:",
         ]
-        paper = {"r1": 155, "r2": 182, "r3": 127}
-        for key in ("r1", "r2", "r3"):
+        if not names:
+            lines.append("  (the robot file names no points other than home: [points])")
+        paper = res.get("paper_mm", {}) if mini else {}
+        for key in names:
             d = res[key]
-            shown = ">= line end" if d is None else f"{d:7.1f} mm"
-            lines.append(f"  {key}: {shown}   (paper: {paper[key]} mm)")
+            shown = ">= frame" if d is None else f"{d:7.1f} mm"
+            ref = f"   (paper: {paper[key]:g} mm)" if key in paper else ""
+            lines.append(f"  {key}: {shown}{ref}")
         if "plot" in res:
             lines.append(f"plot written to {res['plot']}")
         return "\n".join(lines)
@@ -57,10 +100,12 @@ def register(sub: Any) -> None:
 
     w = sub.add_parser(
         "workspace",
-        help="distance from r0 to the wrench-feasible workspace border along Eq. 21's lines",
-        description="For the lines from r0 through r1, r2, r3 (Eq. 21), the distance in mm at "
+        help="distance from home to the wrench-feasible workspace border along the lines through "
+        "the robot's named points (the Mini: Eq. 21's r0 -> r1, r2, r3)",
+        description="For the lines from the robot's home pose through its named points (the "
+        "Mini: r0 through r1, r2, r3 of Eq. 21, with the paper's values), the distance in mm at "
         "which the wrench-feasible workspace (Eqs. 3, 4) ends, with the platform's weight as the "
-        "external wrench.",
+        "external wrench. JSON keys: the point names.",
     )
     w.add_argument("--robot", metavar="FILE", help="robot TOML file (default: the IPAnema Mini)")
     w.add_argument("--kinematics", choices=KINEMATIC_MODELS, default="pulley")

@@ -15,10 +15,11 @@ Adding an FMU is one line in :data:`FMUS`. For each entry, :func:`build_fmu`
    ModelStructure with InitialUnknowns, UnitDefinitions, naming convention, capability flags), so
    that ``fmpy validate`` reports no problem. The build fails if it still reports one.
 
-Caveat for hosts: pythonfmu FMUs share one Python interpreter per process. Modules are cached by
-name in ``sys.modules``, so each slave script must have a unique file name, and the bundled
-``fmu_common``/``cdpr`` are imported once, from the first FMU loaded. All FMUs are built from the
-same source tree, so the copies are identical.
+Hosts: pythonfmu FMUs share one Python interpreter per process and Python caches modules by name,
+so each slave script must have a unique file name; the bundled packages, though, are imported per
+build: each FMU runs the code and reads the ``robot.toml`` of its own ``resources/`` folder, also
+beside FMUs of other builds (another robot, another version) and beside the host's own copies of
+the packages (:mod:`fmu_common.module_sets`; a test loads two builds side by side).
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ from sims.cosim.ssp import SSP_CHECKS
 
 __all__ = [
     "FmuSpec",
+    "SSP_FILE",
     "FMUS",
     "PROJECT_ROOT",
     "BuildError",
@@ -55,6 +57,7 @@ PROJECT_ROOT = Path(__file__).resolve().parents[2]
 _FMU_SOURCE_PACKAGES = ("cdpr", "fmu_common", "fcn_fmu", "plant_fmu", "mpc_fmu", "trajectory_fmu")
 _FMU_SOURCE_SUFFIXES = (".py", ".c", ".h", ".toml")
 FINGERPRINT_FILE = ".sources.sha256"
+SSP_FILE = "CdprFcn.ssp"  # the closed loop's SSP archive, in the build directory
 
 
 def sources_fingerprint() -> str:
@@ -104,7 +107,7 @@ class FmuSpec:
 
 # The registry: one line per FMU.
 FMUS: list[FmuSpec] = [
-    FmuSpec("trajectory_fmu/trajectory_fmu_slave.py", ("fmu_common", "trajectory_fmu")),
+    FmuSpec("trajectory_fmu/trajectory_fmu_slave.py", ("fmu_common", "cdpr", "trajectory_fmu")),
     FmuSpec("plant_fmu/cdpr_plant_fmu.py", ("fmu_common", "cdpr", "plant_fmu")),
     FmuSpec("fcn_fmu/fcn_controller_fmu.py", ("fmu_common", "cdpr", "fcn_fmu")),
     FmuSpec("mpc_fmu/mpc_controller_fmu.py", ("fmu_common", "cdpr", "mpc_fmu")),
@@ -128,21 +131,26 @@ def build_all(out_dir: Path, robot_file: str | Path | None = None) -> list[Path]
     C source-code FMU of :mod:`fcn_fmu.native`, its robot parameters' start values from
     ``robot_file``, default the shipped IPAnema Mini); return the FMU paths in that order.
 
-    Also writes, for other tools: an interface sheet ``<out_dir>/<Model>.md`` per FMU
-    (:mod:`sims.cosim.interface_sheet`) and the SSP archive ``<out_dir>/../CdprFcn.ssp`` (the closed
-    loop :data:`sims.cosim.loops.FCN_LOOP_SSD` with its FMUs, :mod:`sims.cosim.ssp`); with the
-    default ``build/fmus`` that is ``build/CdprFcn.ssp``. :func:`build_all_files` reports every
-    file written with its validation.
+    Every Python FMU carries the robot file as ``resources/robot.toml`` and is generated for it
+    (:func:`build_fmu`); each FMU records the robot (:func:`record_robot`). Also writes, for
+    other tools: the loops for the robot ``<out_dir>/CdprFcn.ssd`` and ``CdprMpc.ssd``
+    (:func:`sims.cosim.loops.robot_systems`; for the Mini the shipped files), an interface sheet
+    ``<out_dir>/<Model>.md`` per FMU (:mod:`sims.cosim.interface_sheet`) and the SSP archive
+    ``<out_dir>/CdprFcn.ssp`` (the FCN loop with its FMUs, :mod:`sims.cosim.ssp`). Every file
+    written lies under ``out_dir``. :func:`build_all_files` reports every file written with its
+    validation.
     """
     return [f.file for f in build_all_files(out_dir, robot_file) if f.kind == "fmu"]
 
 
 def build_all_files(out_dir: Path, robot_file: str | Path | None = None) -> list[BuiltFile]:
     """:func:`build_all`, returning every file written with its validation result: the FMUs
-    (``fmpy validate``; the build fails on a problem), the interface sheets (not validated) and
-    the SSP archive (:func:`sims.cosim.ssp.validate_ssp`)."""
+    (``fmpy validate``; the build fails on a problem), the system structures (kind "ssd"; the
+    FCN loop is validated inside the SSP), the interface sheets (not validated) and the SSP
+    archive (:func:`sims.cosim.ssp.validate_ssp`)."""
+    from cdpr import Robot
     from sims.cosim.interface_sheet import write_interface_sheets
-    from sims.cosim.loops import FCN_LOOP_SSD
+    from sims.cosim.loops import write_systems
     from sims.cosim.ssp import SspError, validate_ssp, write_ssp
 
     stems = [Path(spec.script).stem for spec in FMUS]
@@ -155,19 +163,25 @@ def build_all_files(out_dir: Path, robot_file: str | Path | None = None) -> list
         native = build_native_fmu(out_dir, robot_file)
     except NativeBuildError as exc:
         raise BuildError(str(exc)) from None
-    paths = [build_fmu(spec, out_dir) for spec in FMUS] + [native]
+    paths = [build_fmu(spec, out_dir, robot_file=robot_file) for spec in FMUS] + [native]
     names = [p.name for p in paths]
     if len(set(names)) != len(names):
         raise BuildError(f"model identifiers (slave class names) must be unique: {names}")
     # build_fmu refuses an FMU with a problem: what is left passed fmpy validate
     files = [BuiltFile(p, "fmu", True, "fmpy validate") for p in paths]
+    out_dir = Path(out_dir).resolve()
+    # the loops for this robot (m-sized; the Mini's are the shipped files, byte for byte)
+    fcn_ssd, mpc_ssd = write_systems(out_dir, Robot.from_file(_robot_file(robot_file)))
+    files += [
+        BuiltFile(fcn_ssd, "ssd", None, f"SSP 1.0 system structure, validated in {SSP_FILE}"),
+        BuiltFile(mpc_ssd, "ssd", None, "SSP 1.0 system structure, not validated"),
+    ]
     files += [
         BuiltFile(p, "interface sheet", None, "Markdown, not validated")
-        for p in write_interface_sheets(paths)
+        for p in write_interface_sheets(paths, systems=[fcn_ssd, mpc_ssd])
     ]
-    out_dir = Path(out_dir).resolve()
     try:
-        ssp = write_ssp(FCN_LOOP_SSD, paths, out_dir.parent / "CdprFcn.ssp")
+        ssp = write_ssp(fcn_ssd, paths, out_dir / SSP_FILE)
     except SspError as exc:
         raise BuildError(f"cannot write the SSP archive: {exc}") from None
     problems = validate_ssp(ssp)
@@ -176,16 +190,26 @@ def build_all_files(out_dir: Path, robot_file: str | Path | None = None) -> list
     return files
 
 
-def build_fmu(spec: FmuSpec, out_dir: Path, root: Path = PROJECT_ROOT) -> Path:
+def build_fmu(
+    spec: FmuSpec,
+    out_dir: Path,
+    root: Path = PROJECT_ROOT,
+    robot_file: str | Path | None = None,
+) -> Path:
     """Build, fix and validate one FMU into ``out_dir``; return its path.
 
     ``root`` is the folder ``spec.script`` and ``spec.packages`` are relative to (tests use it to
-    build helper slaves that live outside the registry).
+    build helper slaves that live outside the registry). ``robot_file`` (default: the shipped
+    IPAnema Mini) is bundled as ``resources/robot.toml`` (:mod:`fmu_common.built_robot`), and
+    pythonfmu's builder runs with ``CDPR_FCN_BUILD_ROBOT`` naming it, so the interface is made
+    for that robot. ``fmu_common/module_sets.py`` is bundled as the top-level module
+    ``cdpr_fcn_module_sets`` (the slave scripts load their own build's packages with it).
     """
     root = Path(root).resolve()
     script = (root / spec.script).resolve()
     if not script.is_file():
         raise BuildError(f"no slave script {script}")
+    robot = _robot_file(robot_file)
     out_dir = Path(out_dir).resolve()
     out_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="cdpr_fcn_build_") as tmp:
@@ -193,8 +217,11 @@ def build_fmu(spec: FmuSpec, out_dir: Path, root: Path = PROJECT_ROOT) -> Path:
         project_files = [
             str(stage_package(_find_package(p, root), stage, script)) for p in spec.packages
         ]
-        fmu = run_pythonfmu(script, out_dir, project_files)
-    fix_fmu(fmu, spec)
+        project_files += [str(p) for p in stage_runtime_files(stage, robot)]
+        fmu = run_pythonfmu(
+            script, out_dir, project_files, robot if robot_file is not None else None
+        )
+    fix_fmu(fmu, spec, robot)
     install_shim(fmu)  # fmi2Error and libpython loading on linux64 (see sims/cosim/shim.py)
     problems = validate(fmu)
     if problems:
@@ -215,6 +242,32 @@ def _find_package(name: str, root: Path) -> Path:
         if (base / name).is_dir():
             return base / name
     raise BuildError(f"package folder {name!r} not found in {root} or {PROJECT_ROOT}")
+
+
+def _robot_file(robot_file: str | Path | None) -> Path:
+    """The robot file a build is for (default: the shipped IPAnema Mini), checked to load."""
+    from cdpr import IPANEMA_MINI_FILE, Robot, RobotFileError
+
+    path = Path(robot_file).resolve() if robot_file is not None else IPANEMA_MINI_FILE
+    try:
+        Robot.from_file(path)
+    except RobotFileError as exc:
+        raise BuildError(f"robot file: {exc}") from None
+    return path
+
+
+def stage_runtime_files(stage: Path, robot: Path) -> list[Path]:
+    """Stage the files every Python FMU carries in ``resources/`` besides its packages: the
+    robot file as ``robot.toml`` and ``fmu_common/module_sets.py`` as the top-level module
+    ``cdpr_fcn_module_sets.py`` (a folder of its own, so pythonfmu copies the files)."""
+    from fmu_common.built_robot import BUILT_ROBOT_FILE
+    from fmu_common.module_sets import BUNDLED_NAME
+
+    runtime = stage / "_runtime"
+    runtime.mkdir()
+    shutil.copyfile(robot, runtime / BUILT_ROBOT_FILE)
+    shutil.copyfile(PROJECT_ROOT / "fmu_common" / "module_sets.py", runtime / f"{BUNDLED_NAME}.py")
+    return [runtime / BUILT_ROBOT_FILE, runtime / f"{BUNDLED_NAME}.py"]
 
 
 def stage_package(package: Path, stage: Path, script: Path) -> Path:
@@ -241,10 +294,19 @@ print(json.dumps({"fmu": str(path)}))
 """
 
 
-def run_pythonfmu(script: Path, out_dir: Path, project_files: list[str]) -> Path:
-    """Run pythonfmu's builder in a subprocess (see the module docstring for why)."""
+def run_pythonfmu(
+    script: Path, out_dir: Path, project_files: list[str], robot_file: Path | None = None
+) -> Path:
+    """Run pythonfmu's builder in a subprocess (see the module docstring for why); with
+    ``robot_file``, ``CDPR_FCN_BUILD_ROBOT`` names it there (:mod:`fmu_common.built_robot`),
+    without, it is unset (the Mini)."""
+    from fmu_common.built_robot import BUILD_ROBOT_ENV
+
     args = json.dumps({"script": str(script), "dest": str(out_dir), "files": project_files})
     env = dict(os.environ)
+    env.pop(BUILD_ROBOT_ENV, None)
+    if robot_file is not None:
+        env[BUILD_ROBOT_ENV] = str(robot_file)
     env["PYTHONPATH"] = os.pathsep.join(
         [str(PROJECT_ROOT)] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else [])
     )
@@ -262,8 +324,9 @@ def run_pythonfmu(script: Path, out_dir: Path, project_files: list[str]) -> Path
     return Path(json.loads(last)["fmu"]).resolve()
 
 
-def fix_fmu(fmu: Path, spec: FmuSpec) -> None:
-    """Replace modelDescription.xml in the zip by its fixed version (zips cannot edit in place)."""
+def fix_fmu(fmu: Path, spec: FmuSpec, robot_file: Path | None = None) -> None:
+    """Replace modelDescription.xml in the zip by its fixed version (zips cannot edit in place);
+    with ``robot_file``, record the robot it was built for (:func:`record_robot`)."""
     tmp = fmu.with_suffix(".fmu.tmp")
     with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as dst:
         for item in src.infolist():
@@ -275,5 +338,33 @@ def fix_fmu(fmu: Path, spec: FmuSpec) -> None:
                     can_serialize_state=spec.can_serialize_state,
                     can_handle_variable_step=spec.can_handle_variable_step,
                 )
+                if robot_file is not None:
+                    data = record_robot(data, robot_file)
             dst.writestr(item, data)
     os.replace(tmp, fmu)
+
+
+def record_robot(xml: bytes, robot_file: Path) -> bytes:
+    """``modelDescription.xml`` recording the robot an FMU was built for, as the native FMU's
+    (:mod:`fcn_fmu.native.interface`): ``description`` ends with "built for robot NAME (m = ..
+    cables, n = ..; robot file SHA-256 ..)", and ``VendorAnnotations/Tool[@name="cdpr-fcn"]``
+    has one ``Robot`` element with the attributes robot_name, robot_sha256, m and n (the FMI 2.0
+    schema allows ``Tool`` no other attribute than ``name``). Read it back with
+    :func:`fcn_fmu.native.interface.built_for`."""
+    import xml.etree.ElementTree as ET
+
+    from cdpr import Robot
+    from fcn_fmu.native.interface import robot_record, set_vendor_annotation
+
+    robot = Robot.from_file(robot_file)
+    name, sha256 = robot_record(robot)
+    root = ET.fromstring(xml)
+    described = (root.get("description") or "").split("; built for robot ")[0]
+    root.set(
+        "description",
+        f"{described}; built for robot {name} (m = {robot.m} cables, n = {robot.n}; "
+        f"robot file SHA-256 {sha256})",
+    )
+    set_vendor_annotation(root, robot)
+    ET.indent(root, space="  ")
+    return ET.tostring(root, encoding="UTF-8", xml_declaration=True)

@@ -7,7 +7,9 @@ platforms), the default experiment (the 1 ms communication step), the capability
 Python runtime the pythonfmu binary needs, the connections the project's own system files make
 to it, and every model variable with its value reference, type, unit, causality, variability,
 initial, start value and description, grouped as inputs, outputs, parameters and others.
-Everything but the runtime note and the connections comes from the model description itself.
+Everything but the runtime note and the connections comes from the model description itself,
+including the robot the FMU was built for (name, m, n, SHA-256 of the robot file; the
+``VendorAnnotations`` the build records).
 """
 
 from __future__ import annotations
@@ -17,6 +19,8 @@ import zipfile
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
+
+from fcn_fmu.native.interface import built_for
 
 __all__ = ["interface_sheet", "write_interface_sheets", "SECTIONS"]
 
@@ -111,6 +115,7 @@ def interface_sheet(fmu: str | Path, systems: Iterable[str | Path] | None = None
         names = zf.namelist()
         runtime = _runtime(zf)
         sources = _source_files(zf)
+        robot = built_for(zf.read("modelDescription.xml"))
     platforms = sorted(
         {n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2}
     )
@@ -132,6 +137,12 @@ def interface_sheet(fmu: str | Path, systems: Iterable[str | Path] | None = None
         f"| generation tool | {_cell(md.generationTool)} |",
         f"| platforms | {', '.join(platforms) or '-'} |",
     ]
+    if robot:
+        lines.append(
+            f"| built for robot | {_cell(robot.get('robot_name'))} (m = {_cell(robot.get('m'))}"
+            f" cables, n = {_cell(robot.get('n'))}; robot file SHA-256 "
+            f"`{_cell(robot.get('robot_sha256'))}`) |"
+        )
     de = md.defaultExperiment
     if de is not None:
         lines.append(
@@ -200,14 +211,18 @@ def interface_sheet(fmu: str | Path, systems: Iterable[str | Path] | None = None
 
 
 def write_interface_sheets(
-    fmus: Iterable[str | Path], out_dir: str | Path | None = None
+    fmus: Iterable[str | Path],
+    out_dir: str | Path | None = None,
+    systems: Iterable[str | Path] | None = None,
 ) -> list[Path]:
-    """Write ``<Model>.md`` for each FMU (next to it, or into ``out_dir``); return the paths."""
+    """Write ``<Model>.md`` for each FMU (next to it, or into ``out_dir``); return the paths.
+    ``systems``: as for :func:`interface_sheet` (the build passes the loops it wrote)."""
+    systems = list(systems) if systems is not None else None
     written = []
     for fmu in fmus:
         fmu = Path(fmu)
         target = (Path(out_dir) if out_dir is not None else fmu.parent) / f"{fmu.stem}.md"
         target.parent.mkdir(parents=True, exist_ok=True)
-        target.write_text(interface_sheet(fmu))
+        target.write_text(interface_sheet(fmu, systems))
         written.append(target)
     return written

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 from xml.sax.saxutils import quoteattr
 
+from cdpr import Robot, ipanema_mini
 from fcn_fmu.algorithm import PAPER_GAINS, T_F_DEFAULT
 
 __all__ = [
@@ -20,6 +21,7 @@ __all__ = [
     "FCN_LOOP_SSD",
     "MPC_LOOP_SSD",
     "mpc_loop_ssd",
+    "robot_systems",
     "write_systems",
     "LOOP_GAINS",
     "SsdComponent",
@@ -135,28 +137,33 @@ def system_ssd(
 LOOP_GAINS = {**PAPER_GAINS, "T_f": T_F_DEFAULT}
 
 
-def fcn_loop_ssd(m: int = 8, n: int = 6) -> str:
+def fcn_loop_ssd(m: int = 8, n: int = 6, *, paper: bool = True) -> str:
     """The closed loop Trajectory -> Controller <-> Plant for a robot with m cables.
 
     Trajectory.x_des -> Controller.x_des; Controller.l_cmd -> Plant.l_cmd; Plant.f ->
-    Controller.f. The parameters bound here are the defaults of the paper's evaluation
-    (FCN on, :data:`LOOP_GAINS`, position actuation, the plant's ``table2`` model errors); the
-    master overrides them per run.
+    Controller.f. ``n`` (the robot's degrees of freedom) does not change the ports: a pose is
+    the spatial 6-vector for every robot (cdpr.Robot.dof_index). With ``paper`` (the IPAnema
+    Mini) the parameters bound are the defaults of the paper's evaluation (FCN on,
+    :data:`LOOP_GAINS`, position actuation, the plant's ``table2`` model errors, which are the
+    Mini's); without, only FCN on and position actuation: the gains and the model errors are
+    the FMUs' start values, which a build for the robot takes from its robot file. The master
+    overrides the bindings per run.
     """
+    del n  # the pose is a 6-vector for any n (docstring)
     traj = SsdComponent("Trajectory", "Trajectory.fmu", outputs=_vec("x_des", 6))
     ctrl = SsdComponent(
         "Controller",
         "FcnController.fmu",
         inputs=_vec("x_des", 6) + _vec("f", m),
         outputs=_vec("l_cmd", m),
-        parameters={"enable_fcn": True, **LOOP_GAINS},
+        parameters={"enable_fcn": True, **(LOOP_GAINS if paper else {})},
     )
     plant = SsdComponent(
         "Plant",
         "CdprPlant.fmu",
         inputs=_vec("l_cmd", m),
         outputs=_vec("f", m),
-        parameters={"actuation": 0, "preset": "table2"},
+        parameters={"actuation": 0, **({"preset": "table2"} if paper else {})},
     )
     connections = (
         [("Trajectory", f"x_des[{i}]", "Controller", f"x_des[{i}]") for i in range(1, 7)]
@@ -166,12 +173,14 @@ def fcn_loop_ssd(m: int = 8, n: int = 6) -> str:
     return system_ssd("CdprFcn", [traj, ctrl, plant], connections, stop_time=2.0)
 
 
-def mpc_loop_ssd(m: int = 8) -> str:
+def mpc_loop_ssd(m: int = 8, *, paper: bool = True) -> str:
     """The MPC baseline's loop: Trajectory -> Controller (MPC) <-> Plant in force actuation.
 
     The MPC needs state feedback: Plant.r, Plant.phi -> Controller.x; Plant.v, Plant.omega ->
     Controller.xd (omega, the angular velocity in the fixed frame); Plant.f -> Controller.f;
     Controller.f_cmd -> Plant.f_cmd, with the plant's ``actuation`` = 1 (force mode).
+    ``paper``: the plant's ``table2`` model errors (the IPAnema Mini's) are bound, see
+    :func:`fcn_loop_ssd`.
     """
     traj = SsdComponent("Trajectory", "Trajectory.fmu", outputs=_vec("x_des", 6))
     ctrl = SsdComponent(
@@ -186,7 +195,7 @@ def mpc_loop_ssd(m: int = 8) -> str:
         "CdprPlant.fmu",
         inputs=_vec("f_cmd", m),
         outputs=plant_out,
-        parameters={"actuation": 1, "preset": "table2"},
+        parameters={"actuation": 1, **({"preset": "table2"} if paper else {})},
     )
     feedback = [("r", "x", 0), ("phi", "x", 3), ("v", "xd", 0), ("omega", "xd", 3)]
     connections = (
@@ -204,8 +213,24 @@ def mpc_loop_ssd(m: int = 8) -> str:
     return system_ssd("CdprMpc", [traj, plant, ctrl], connections, stop_time=2.0)
 
 
-def write_systems() -> list[Path]:
-    """(Re)write the shipped .ssd files from their generators."""
-    FCN_LOOP_SSD.write_text(fcn_loop_ssd())
-    MPC_LOOP_SSD.write_text(mpc_loop_ssd())
-    return [FCN_LOOP_SSD, MPC_LOOP_SSD]
+def robot_systems(robot: Robot) -> dict[str, str]:
+    """{file name: SSD text} of the loops for ``robot``: m-sized ports; the paper's bindings for
+    the IPAnema Mini (a robot equal to the shipped one: then the texts are the shipped files'),
+    the FMUs' start values for any other robot (:func:`fcn_loop_ssd`)."""
+    paper = robot == ipanema_mini()
+    return {
+        FCN_LOOP_SSD.name: fcn_loop_ssd(robot.m, robot.n, paper=paper),
+        MPC_LOOP_SSD.name: mpc_loop_ssd(robot.m, paper=paper),
+    }
+
+
+def write_systems(out_dir: Path = SYSTEMS_DIR, robot: Robot | None = None) -> list[Path]:
+    """(Re)write the loops' .ssd files from their generators into ``out_dir`` (default: the
+    shipped files) for ``robot`` (default: the IPAnema Mini); return the paths (FCN, MPC)."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for name, text in robot_systems(robot if robot is not None else ipanema_mini()).items():
+        (out_dir / name).write_text(text)
+        paths.append(out_dir / name)
+    return paths

@@ -13,6 +13,14 @@ pythonfmu:
   pythonfmu exports no model-exchange functions) and forwards each call to the original, which it
   ``dlopen``\\ s from its own folder (``dladdr``). The host's callback structure, and so the FMI
   logger, is passed through unchanged.
+* The FMI 2.0 co-simulation state machine per instance (see the C file, point 1, and
+  docs/using-the-fmus.md 1.4): a call out of its state, or a setter of a variable not settable
+  in the state, is ``fmi2Error`` with one log line; after any ``fmi2Error`` only getters,
+  ``fmi2Terminate``, ``fmi2Reset``, ``fmi2FreeInstance`` and the FMU-state functions are
+  accepted, and every refusal names the first error. For the setter checks
+  :func:`install_shim` writes one ``var=`` line per variable (type, value reference, causality,
+  variability, effective initial, name) from the FMU's final ``modelDescription.xml``. Errors
+  reach the host's logger whatever ``loggingOn`` says.
 * Status mapping, driven by the slave's local Integer ``_error_code`` (see
   :mod:`fmu_common.slave`; its value reference is written into the configuration):
   ``fmi2DoStep`` returning ``fmi2Discard`` becomes ``fmi2Error`` when the code is 1 (error state)
@@ -188,8 +196,48 @@ def libpython() -> tuple[str, str]:
     return (str(path) if path.is_file() else ""), soname
 
 
-def _model_info(xml: bytes) -> tuple[str, int | None]:
-    """(co-simulation modelIdentifier, value reference of ``_error_code`` or None)."""
+# FMI 2.0 section 2.2.7: the type letters of the configuration and the default ``initial``
+_TYPE_LETTERS = {"Real": "R", "Integer": "I", "Enumeration": "I", "Boolean": "B", "String": "S"}
+
+
+def _default_initial(causality: str, variability: str) -> str:
+    """FMI 2.0's default ``initial`` of a variable without the attribute ("none": not allowed)."""
+    if causality in ("input", "independent"):
+        return "none"
+    if causality == "parameter" or variability == "constant":
+        return "exact"
+    return "calculated"  # calculatedParameter, output, local
+
+
+def _variables(root: ET.Element) -> list[tuple[str, int, str, str, str, str]]:
+    """(type letter, value reference, causality, variability, effective initial, name) of every
+    scalar variable, for the shim's setter checks (see fmi2_shim.c, point 1)."""
+    out = []
+    for sv in root.iter("ScalarVariable"):
+        kind = next((c.tag for c in sv if c.tag in _TYPE_LETTERS), None)
+        if kind is None:
+            raise ShimError(f"variable {sv.get('name')!r} has no type element")
+        causality = sv.get("causality", "local")
+        variability = sv.get("variability", "continuous")
+        initial = sv.get("initial") or _default_initial(causality, variability)
+        name = sv.get("name", "")
+        if "\n" in name or "\r" in name:
+            raise ShimError(f"variable name {name!r} contains a line break")
+        out.append(
+            (
+                _TYPE_LETTERS[kind],
+                int(sv.get("valueReference")),
+                causality,
+                variability,
+                initial,
+                name,
+            )
+        )
+    return out
+
+
+def _model_info(xml: bytes) -> tuple[str, int | None, list[tuple[str, int, str, str, str, str]]]:
+    """(co-simulation modelIdentifier, value reference of ``_error_code`` or None, variables)."""
     root = ET.fromstring(xml)
     cosim = root.find("CoSimulation")
     if cosim is None or not cosim.get("modelIdentifier"):
@@ -198,10 +246,14 @@ def _model_info(xml: bytes) -> tuple[str, int | None]:
     for sv in root.iter("ScalarVariable"):
         if sv.get("name") == ERROR_CODE_VARIABLE and sv.find("Integer") is not None:
             vr = int(sv.get("valueReference"))
-    return cosim.get("modelIdentifier"), vr
+    return cosim.get("modelIdentifier"), vr, _variables(root)
 
 
-def _config(original: str, error_vr: int | None) -> bytes:
+def _config(
+    original: str,
+    error_vr: int | None,
+    variables: list[tuple[str, int, str, str, str, str]] = (),
+) -> bytes:
     """The text of ``resources/cdpr_fcn_shim.cfg`` (read by fmi2_shim.c: key=value lines)."""
     path, soname = libpython()
     lines = [
@@ -214,6 +266,9 @@ def _config(original: str, error_vr: int | None) -> bytes:
         "# informational for C hosts (PYTHONHOME, PYTHONPATH); not read by the shim",
         f"python_home={sys.base_prefix}",
         f"python_site={sysconfig.get_paths()['purelib']}",
+        "# the state machine's setter checks: var=<R|I|B|S> <vr> <causality> <variability> "
+        "<initial> <name>",
+        *(f"var={t} {vr} {c} {v} {i} {n}" for t, vr, c, v, i, n in variables),
     ]
     return ("\n".join(lines) + "\n").encode()
 
@@ -229,7 +284,7 @@ def install_shim(fmu_path: Path) -> None:
     fmu_path = Path(fmu_path)
     with zipfile.ZipFile(fmu_path) as src:
         names = src.namelist()
-        identifier, error_vr = _model_info(src.read("modelDescription.xml"))
+        identifier, error_vr, variables = _model_info(src.read("modelDescription.xml"))
         binary = f"binaries/linux64/{identifier}.so"
         original = f"binaries/linux64/{identifier}{ORIGINAL_SUFFIX}"
         config = f"resources/{CONFIG_NAME}"
@@ -250,7 +305,7 @@ def install_shim(fmu_path: Path) -> None:
             info = zipfile.ZipInfo(binary, date_time=kept.date_time)
             info.external_attr = 0o755 << 16
             dst.writestr(info, shim, zipfile.ZIP_DEFLATED)
-            text = _config(Path(original).name, error_vr)
+            text = _config(Path(original).name, error_vr, variables)
             dst.writestr(
                 zipfile.ZipInfo(config, date_time=kept.date_time), text, zipfile.ZIP_DEFLATED
             )

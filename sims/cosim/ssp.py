@@ -3,7 +3,7 @@
 An SSP archive (System Structure and Parameterization, SSP 1.0) is a zip with the system
 description ``SystemStructure.ssd`` at its root and the FMUs it references in ``resources/``;
 the project's ``.ssd`` files already name their components ``resources/<Model>.fmu``.
-:func:`write_ssp` packs one; ``cdpr-fcn build`` writes ``build/CdprFcn.ssp`` with it (the
+:func:`write_ssp` packs one; ``cdpr-fcn build`` writes ``build/fmus/CdprFcn.ssp`` with it (the
 closed loop of :data:`sims.cosim.loops.FCN_LOOP_SSD` with Trajectory.fmu, FcnController.fmu and
 CdprPlant.fmu inside).
 
@@ -427,7 +427,7 @@ def main(argv: list[str] | None = None) -> int:
     (:func:`validate_ssp`) and run the archive in fmpy.ssp. What was written and validated goes
     to stderr; without ``--out`` the last values of the run are printed as JSON on stdout."""
     parser = argparse.ArgumentParser(prog="python -m sims.cosim.ssp", description=main.__doc__)
-    parser.add_argument("ssp", help="SSP archive (e.g. build/CdprFcn.ssp)")
+    parser.add_argument("ssp", help="SSP archive (e.g. build/fmus/CdprFcn.ssp)")
     parser.add_argument(
         "--pack", metavar="FMU_DIR", help="first write ARCHIVE: CdprFcn.ssd with these FMUs"
     )

@@ -167,6 +167,30 @@ def bench_plant(cycles: int) -> dict[str, float]:
     return {**bench_plant_model_step(cycles), **bench_plant_step(cycles)}
 
 
+def _plant_steps(
+    slave: Any, md: Any, l_vr: list[int], l_cmd: np.ndarray, h: float, cycles: int
+) -> dict[str, float]:
+    """Time ``cycles`` doSteps of an initialized CdprPlant.fmu instance, each with its
+    commands ``l_cmd[k % period]`` set and every output read; the instance is freed."""
+    period = len(l_cmd)
+    out_vr = [v.valueReference for v in md.modelVariables if v.causality == "output"]
+
+    def step(k: int) -> None:
+        slave.setReal(l_vr, l_cmd[k % period].tolist())
+        slave.doStep(k * h, h)
+        slave.getReal(out_vr)
+
+    try:
+        t = timed(step, cycles, warmup=period)
+    finally:
+        slave.terminate()
+        slave.freeInstance()
+    return {
+        "plant_step_us": round(float(np.median(t)), 2),
+        "plant_step_p99_us": round(float(np.percentile(t, 99)), 2),
+    }
+
+
 def bench_plant_step(cycles: int) -> dict[str, float]:
     """One 1 ms doStep of CdprPlant.fmu through fmpy (inputs set, outputs read), while moving.
 
@@ -194,24 +218,8 @@ def bench_plant_step(cycles: int) -> dict[str, float]:
     slave.enterInitializationMode()
     slave.exitInitializationMode()
     l_cmd, h = _plant_commands(robot)
-    period = len(l_cmd)
     l_vr = [vr[f"l_cmd[{i}]"] for i in range(1, robot.m + 1)]
-    out_vr = [v.valueReference for v in md.modelVariables if v.causality == "output"]
-
-    def step(k: int) -> None:
-        slave.setReal(l_vr, l_cmd[k % period].tolist())
-        slave.doStep(k * h, h)
-        slave.getReal(out_vr)
-
-    try:
-        t = timed(step, cycles, warmup=period)
-    finally:
-        slave.terminate()
-        slave.freeInstance()
-    return {
-        "plant_step_us": round(float(np.median(t)), 2),
-        "plant_step_p99_us": round(float(np.percentile(t, 99)), 2),
-    }
+    return _plant_steps(slave, md, l_vr, l_cmd, h, cycles)
 
 
 def fcn_loop_on_models(
@@ -882,5 +890,167 @@ def run_bench(
     if "fcn_step_us" in result and "mpc_step_us" in result:
         # FCN and MPC timed by the same harness in this one process
         result["fcn_mpc_cost_ratio"] = round(result["fcn_step_us"] / result["mpc_step_us"], 4)
+    result["machine"] = machine_info()
+    return result
+
+
+# --- cdpr-fcn bench --robot FILE: the per-cycle figures for any robot -----------------------
+
+
+def _robot_line(robot: Any) -> tuple[np.ndarray, np.ndarray]:
+    """The benchmark motion's ends for ``robot``: from its home pose to its nearest named point
+    (a pose of its own; the Mini's equivalent is r0 -> r2), as spatial poses (6,)."""
+    from sims.experiments.scenarios import robot_home, robot_points
+
+    home = robot_home(robot)
+    ends = [p for p in robot_points(robot).values() if np.linalg.norm(p[:3] - home[:3]) > 0.0]
+    if not ends:
+        raise ValueError(f"robot {robot.name!r} names no point other than home ([points])")
+    goal = min(ends, key=lambda p: float(np.linalg.norm(p[:3] - home[:3])))
+    return home, goal
+
+
+def robot_fcn_step(robot: Any, cycles: int) -> dict[str, float]:
+    """:func:`bench_fcn_step` on ``robot``: the pose moves on the line from home to its nearest
+    named point and back, the forces vary around its f_ref by 3 N (the Mini's 3 N of 17.5)
+    scaled with f_ref."""
+    from fcn_fmu.algorithm import FcnController
+
+    ctrl = FcnController(robot, kinematics="pulley")
+    home, goal = _robot_line(robot)
+    period = 2000
+    s = np.abs(np.sin(np.pi * np.arange(period) / period))
+    poses = home + s[:, None] * (goal - home)
+    rng = np.random.default_rng(0)
+    forces = robot.f_ref * (1.0 + (3.0 / 17.5) * rng.standard_normal((period, robot.m)))
+
+    def cycle(k: int) -> None:
+        j = k % period
+        ctrl.step(poses[j], forces[j])
+
+    t = timed(cycle, cycles)
+    return {
+        "fcn_step_us": round(float(np.median(t)), 2),
+        "fcn_step_p99_us": round(float(np.percentile(t, 99)), 2),
+    }
+
+
+def robot_plant_step(robot: Any, fmu_dir: Path, cycles: int) -> dict[str, float]:
+    """:func:`bench_plant_step` on ``robot`` with the CdprPlant.fmu of its build: the nominal
+    IK of home -> nearest named point and back (r(t) = home + (1 - cos(2 pi t / T)) / 2 (goal
+    - home), T = 0.565 s)."""
+    from fmpy import read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    from cdpr import inverse_kinematics
+    from sims.cosim.master import extracted
+    from sims.experiments.scenarios import robot_parameters
+
+    fmu = Path(fmu_dir) / "CdprPlant.fmu"
+    md = read_model_description(str(fmu))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    home, goal = _robot_line(robot)
+    T, h = 0.565, 1e-3
+    period = int(round(T / h))
+    l_cmd = np.array(
+        [
+            inverse_kinematics(
+                robot, home + 0.5 * (1 - np.cos(2 * np.pi * k * h / T)) * (goal - home), "pulley"
+            ).l
+            for k in range(period)
+        ]
+    )
+    slave = FMU2Slave(
+        guid=md.guid,
+        unzipDirectory=extracted(fmu),
+        modelIdentifier=md.coSimulation.modelIdentifier,
+        instanceName="bench",
+    )
+    slave.instantiate()
+    slave.setupExperiment(startTime=0.0)
+    l_vr = [vr[f"l_cmd[{i}]"] for i in range(1, robot.m + 1)]
+    bound = robot_parameters(robot, "fcn", fmu_dir)  # its file if the FMU is another build's
+    if "Plant.robot_file" in bound:
+        slave.setString([vr["robot_file"]], [bound["Plant.robot_file"]])
+    slave.setReal([vr[f"x0[{i}]"] for i in range(1, 7)], home.tolist())
+    slave.setReal(l_vr, l_cmd[0].tolist())
+    slave.enterInitializationMode()
+    slave.exitInitializationMode()
+    return _plant_steps(slave, md, l_vr, l_cmd, h, cycles)
+
+
+def robot_cosim(robot: Any, fmu_dir: Path, cycles: int) -> dict[str, float]:
+    """:func:`bench_cosim`'s ``cosim_rtf`` on ``robot``: its FCN loop in the master, home ->
+    nearest named point at 1 m/s, then rest (at least 2 s simulated)."""
+    from sims.cosim.master import simulate
+    from sims.experiments.scenarios import Settings, loop_path, robot_parameters
+
+    home, goal = _robot_line(robot)
+    stop = max(2.0, round(cycles * 1e-3 / 5, 3))
+    params: dict[str, Any] = {"Trajectory.t_start": 0.2, "Trajectory.v_max": 1.0}
+    params.update(robot_parameters(robot, "fcn", fmu_dir))
+    settings = Settings(fmu_dir=Path(fmu_dir), robot=robot)
+    params["Plant.preset"] = settings.preset
+    for i in range(6):
+        params[f"Trajectory.x_start[{i + 1}]"] = float(home[i])
+        params[f"Plant.x0[{i + 1}]"] = float(home[i])
+        params[f"Trajectory.x_goal[{i + 1}]"] = float(goal[i])
+    system = loop_path(settings)
+    simulate(system, fmu_dir, 0.05, 1e-3, parameters=params, progress=False)  # warm-up
+    t0 = time.perf_counter()
+    simulate(system, fmu_dir, stop, 1e-3, parameters=params, progress=False)
+    wall = time.perf_counter() - t0
+    return {"cosim_rtf": round(stop / wall, 3), "cosim_sim_s": stop}
+
+
+#: the figures ``cdpr-fcn bench --robot`` gives per robot
+ROBOT_KEYS = ("fcn_step_us", "fcn_native_step_us", "plant_step_us", "cosim_rtf")
+
+
+def robot_bench(robot: Any, fmu_dir: Path, cycles: int = 10_000) -> dict[str, Any]:
+    """The per-cycle figures of :data:`ROBOT_KEYS` for ``robot`` (FMUs of its build in
+    ``fmu_dir``): its FCN cycle (Python, :func:`robot_fcn_step`, and the native FMU's C cycle,
+    :func:`fcn_fmu.native.measure_native_step`), its plant FMU's step
+    (:func:`robot_plant_step`) and the real-time factor of its loop (:func:`robot_cosim`)."""
+    from fcn_fmu.native import measure_native_step
+    from sims.experiments.scenarios import is_mini
+
+    if cycles < 1:
+        raise ValueError(f"--cycles must be >= 1, got {cycles}")
+    out: dict[str, Any] = {"robot": robot.name, "m": robot.m, "n": robot.n}
+    out.update(robot_fcn_step(robot, cycles))
+    native = measure_native_step(
+        Path(fmu_dir) / "FcnControllerNative.fmu",
+        cycles=cycles,
+        fmu_steps=max(500, cycles // 2),
+        robot_file=None if is_mini(robot) else robot.source,
+    )
+    out.update({k: round(v, 3) for k, v in native.items()})
+    out.update(robot_plant_step(robot, fmu_dir, cycles))
+    out.update(robot_cosim(robot, fmu_dir, cycles))
+    return out
+
+
+def run_robot_bench(
+    robots: list[tuple[Any, Path]], cycles: int = 10_000, reference: tuple[Any, Path] | None = None
+) -> dict[str, Any]:
+    """:func:`robot_bench` for each ``(robot, fmu_dir)``; with ``reference`` (the Mini and its
+    build) measured in the same run, each robot's ``ratio_to_reference`` of every figure (the
+    absolute figures differ between machines; compare within one run). A single robot's
+    figures are also the result's top-level keys."""
+    ref = robot_bench(*reference, cycles) if reference is not None else None
+    rows = []
+    for robot, directory in robots:
+        row = robot_bench(robot, directory, cycles)
+        if ref is not None:
+            row["ratio_to_reference"] = {
+                k: round(row[k] / ref[k], 3) for k in ROBOT_KEYS if ref.get(k)
+            }
+        rows.append(row)
+    result: dict[str, Any] = {"cycles": cycles, "robots": rows}
+    if ref is not None:
+        result["reference"] = ref
+    if len(rows) == 1:
+        result.update({k: rows[0][k] for k in ROBOT_KEYS})
     result["machine"] = machine_info()
     return result

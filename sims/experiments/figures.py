@@ -34,6 +34,9 @@ __all__ = [
     "plot_figure8",
     "plot_tuning",
     "plot_sweep",
+    "plot_study_border",
+    "plot_study_disturbance",
+    "plot_study_lines",
 ]
 
 
@@ -217,8 +220,14 @@ def plot_figure7(
     path: Path,
     t_remove: float | None = None,
     ramp: float | None = None,
+    *,
+    f_ref: float | None = None,
+    title: str | None = None,
 ) -> None:
     """Figure 7 analogue at r0: forces with their mean, |alpha| and |beta|, Delta r, Delta g_xyz.
+
+    ``f_ref`` (default the Mini's) is drawn as the reference line; ``title`` replaces the
+    Mini's title (another robot's study, :mod:`sims.experiments.study`).
 
     |alpha| (right axis) and |beta| (left) are scaled to the second before placing on (the
     FCN's start-up correction of the model errors, in the first 0.3 s, is off scale). With
@@ -255,7 +264,9 @@ def plot_figure7(
             if t0 is not None:
                 for a_ in ax:
                     a_.axvspan(t0, t0 + ramp, color="0.85", lw=0)
-    ax[0].axhline(NOMINAL.f_ref, color="k", lw=0.8, ls="--", label="f_ref")
+    ax[0].axhline(
+        NOMINAL.f_ref if f_ref is None else f_ref, color="k", lw=0.8, ls="--", label="f_ref"
+    )
     ax[0].set_ylabel("cable forces [N]")
     ax[1].set_ylabel("‖β‖ [N]")
     ax[2].set_ylabel("|Δr| [mm]")
@@ -265,7 +276,9 @@ def plot_figure7(
         if i != 1:
             a_.legend(fontsize=9, loc="upper right")
         a_.grid(alpha=0.3)
-    fig.suptitle("Disturbance rejection at r0 (2.916 kg placed and removed): Figure 7 analogue")
+    fig.suptitle(
+        title or "Disturbance rejection at r0 (2.916 kg placed and removed): Figure 7 analogue"
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -600,3 +613,121 @@ def plot_sweep(spec: SweepSpec, rows: Sequence[Mapping[str, Any]], plot_dir: Pat
         plt.close(fig)
         paths.append(path)
     return paths
+
+
+# --- cdpr-fcn study (sims.experiments.study): any robot --------------------------------------
+
+
+def plot_study_border(robot: Robot, borders: Sequence[Mapping[str, Any]], path: Path) -> Path:
+    """The frame (anchors a_i), the platform at home and the lines from home through the named
+    points with the wrench-feasible border marked (x) on each: Figure 5's lines without the
+    workspace volume (cheap for any robot). ``borders``: rows of
+    :func:`sims.experiments.study.border_lines`. Returns the path."""
+    from cdpr.kinematics import inverse_kinematics
+
+    from .scenarios import robot_home, robot_points
+
+    plt = _pyplot()
+    home = robot_home(robot)
+    points = robot_points(robot)
+    kin = inverse_kinematics(robot, home, "point")
+    b0 = home[:3] + kin.Rb
+    fig = plt.figure(figsize=(7, 6))
+    ax = fig.add_subplot(1, 1, 1, projection="3d")
+    ax.scatter(*robot.a.T, color="k", s=12, label="proximal anchors $a_i$")
+    for i in range(robot.m):
+        ax.plot(*np.vstack([robot.a[i], b0[i]]).T, color="0.6", lw=0.7)
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for k, row in enumerate(borders):
+        c = colours[k % len(colours)]
+        end = points[row["point"]][:3]
+        ax.plot(*np.vstack([home[:3], end]).T, color=c, lw=1.8, label=f"home -> {row['point']}")
+        ax.scatter(*end, color=c, s=25)
+        if row["border_mm"] is not None:
+            e = (end - home[:3]) / np.linalg.norm(end - home[:3])
+            border = home[:3] + 1e-3 * row["border_mm"] * e
+            if row["border_mm"] > row["line_mm"]:
+                ax.plot(*np.vstack([end, border]).T, color=c, lw=0.8, ls="--")
+            ax.scatter(*border, color=c, marker="x", s=60, linewidths=2)
+    ax.scatter(*home[:3], color="k", marker="*", s=60, label="home")
+    lo, hi = robot.a.min(axis=0), robot.a.max(axis=0)
+    ax.set_box_aspect(np.maximum(hi - lo, 1e-3))
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    ax.legend(loc="upper left", fontsize=7)
+    ax.set_title(f"{robot.name}: wrench-feasible border (x) on the lines from home", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def plot_study_disturbance(rows: Sequence[Mapping[str, Any]], f_ref: float, path: Path) -> Path:
+    """The disturbance test per point, IK beside FCN: p without / with the payload (Eq. 12) and
+    |f_bar - f_ref| without / with it (Table 2 as bars). Failed runs are left out."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    names = [r["point"] for r in rows]
+    x = np.arange(len(names))
+    width = 0.2
+    colours = {"ik": "tab:blue", "fcn": "tab:red"}
+    for j, (ctrl, key, hatch) in enumerate(
+        (("ik", "", ""), ("ik", "_w", "//"), ("fcn", "", ""), ("fcn", "_w", "//"))
+    ):
+        p = [r[ctrl].get(f"p{key}", np.nan) if r[ctrl].get("ok") else np.nan for r in rows]
+        dev = [abs(r[ctrl][f"f_mean{key}"] - f_ref) if r[ctrl].get("ok") else np.nan for r in rows]
+        label = f"{ctrl.upper()}{' with payload' if key else ''}"
+        for a, values in ((ax[0], p), (ax[1], dev)):
+            a.bar(
+                x + (j - 1.5) * width,
+                values,
+                width,
+                color=colours[ctrl],
+                hatch=hatch,
+                alpha=0.85 if key else 0.55,
+                label=label,
+            )
+    ax[0].axhline(1.0, color="k", lw=0.8, ls="--")
+    ax[0].set_ylabel("p (Eq. 12; 1: all forces within limits)")
+    ax[1].set_ylabel("|f̄ - f_ref| [N]")
+    for a in ax:
+        a.set_xticks(x, names)
+        a.grid(alpha=0.3, axis="y")
+    ax[0].legend(fontsize=8)
+    fig.suptitle("Disturbance test per point (Table 2 analogue)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def plot_study_lines(rows: Sequence[Mapping[str, Any]], f_ref: float, path: Path) -> Path:
+    """The line experiments (Figure 8 analogue in figures): p_mean and f_dev_mean over the
+    motion against the peak speed (0: the static case), per line, IK and FCN."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    colours = {"ik": "tab:blue", "fcn": "tab:red"}
+    targets = list(dict.fromkeys(r["point"] for r in rows))
+    styles = ["-", "--", ":", "-."]
+    for k, target in enumerate(targets):
+        sub = [r for r in rows if r["point"] == target]
+        v = [r["speed"] for r in sub]
+        for ctrl in ("ik", "fcn"):
+            p = [r[ctrl]["p_mean"] if r[ctrl].get("ok") else np.nan for r in sub]
+            dev = [r[ctrl]["f_dev_mean"] if r[ctrl].get("ok") else np.nan for r in sub]
+            style = dict(color=colours[ctrl], ls=styles[k % len(styles)], marker="o")
+            ax[0].plot(v, p, label=f"{ctrl.upper()} home -> {target}", **style)
+            ax[1].plot(v, dev, **style)
+    ax[0].axhline(1.0, color="k", lw=0.8, ls="--")
+    ax[0].set_ylabel("p_mean over the motion")
+    ax[1].set_ylabel(f"mean |f̄ - f_ref| [N] (f_ref {f_ref:g} N)")
+    for a in ax:
+        a.set_xlabel("peak speed [m/s] (0: static)")
+        a.grid(alpha=0.3)
+    ax[0].legend(fontsize=8)
+    fig.suptitle("Line experiments: static and three speeds (Figure 8 analogue)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)

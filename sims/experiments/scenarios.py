@@ -3,12 +3,18 @@
 ``disturbance``: Section 4.3 / Table 2 / Figure 7. ``trajectory``: Section 4.4 / Figure 8
 (``speed = 0``: the static case, 50 poses along the line, each measured at a stationary state).
 
-Every run uses the plant's model-error preset ``table2`` unless told otherwise, so that the
-plain IK controller shows the force drift that motivates the FCN method.
+On the IPAnema Mini (the default robot) every run uses the plant's model-error preset ``table2``
+unless told otherwise, so that the plain IK controller shows the force drift that motivates the
+FCN method. ``Settings.robot`` runs another robot: its FMUs (``Settings.fmu_dir``, built for it,
+:func:`robot_fmu_dir`), its named points (:attr:`cdpr.Robot.points`, lines from its
+:attr:`cdpr.Robot.home`), and every metric (p, f_dev, f_mean) against its limits and f_ref. The
+preset ``table2`` holds the Mini's fitted anchor errors and is refused on any other robot, whose
+default preset is ``none``.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import time
 from dataclasses import dataclass, field, replace
@@ -17,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from cdpr import POSITIONS, ipanema_mini
+from cdpr import Robot, ipanema_mini
 from cdpr.forces import violation_p
 from fcn_fmu.algorithm import PAPER_GAINS
 from sims.cosim.loops import FCN_LOOP_SSD, MPC_LOOP_SSD
@@ -41,6 +47,19 @@ __all__ = [
     "settle_time",
     "p_measure",
     "CONTROLLERS",
+    "PRESET_ROBOTS",
+    "is_mini",
+    "check_preset",
+    "robot_points",
+    "robot_home",
+    "spatial_pose",
+    "pose_of",
+    "robot_hash",
+    "robot_fmu_dir",
+    "robot_system",
+    "robot_parameters",
+    "built_robot_sha256",
+    "built_for",
 ]
 
 PAYLOAD_MASS = 2.916  # kg, Section 4.3
@@ -67,12 +86,38 @@ SPEEDS = (0.0, 1 / 3, 2 / 3, 1.0)
 CONTROLLER_FMUS = {"python": "FcnController.fmu", "native": "FcnControllerNative.fmu"}
 
 
+#: plant model-error presets made for one robot: preset -> that robot's name. ``table2`` holds
+#: the anchor errors fitted to the IPAnema Mini's Table 2 (plant_fmu/presets.py); on another robot
+#: they mean nothing.
+PRESET_ROBOTS = {"table2": "IPAnema Mini"}
+
+
+def is_mini(robot: Robot | None) -> bool:
+    """True for None (the default robot) and for a robot equal to the shipped IPAnema Mini."""
+    return robot is None or robot == ipanema_mini()
+
+
+def check_preset(preset: str, robot: Robot | None) -> None:
+    """Refuse (ValueError, one line) a plant preset that was made for another robot."""
+    made_for = PRESET_ROBOTS.get(preset)
+    if made_for is not None and not is_mini(robot):
+        raise ValueError(
+            f"plant preset {preset!r} holds the {made_for}'s fitted anchor errors; robot "
+            f"{robot.name!r} has none: use --preset none"  # type: ignore[union-attr]
+        )
+
+
 @dataclass
 class Settings:
-    """What every run shares: FMUs, plant preset, step, and extra parameter overrides."""
+    """What every run shares: robot, FMUs, plant preset, step, and extra parameter overrides.
+
+    ``robot``: the robot the FMUs in ``fmu_dir`` were built for and every metric is judged by
+    (None: the IPAnema Mini). ``preset``: the plant's model-error preset; None gives ``table2``
+    on the Mini and ``none`` on any other robot (:func:`check_preset` refuses ``table2`` there).
+    """
 
     fmu_dir: Path = DEFAULT_FMU_DIR
-    preset: str = "table2"
+    preset: str | None = None
     step: float = 1e-3
     parameters: dict[str, Any] = field(default_factory=dict)
     progress: bool | None = None
@@ -83,6 +128,7 @@ class Settings:
     pool: InstancePool | None = None
     # a key of CONTROLLER_FMUS: which FMU every FCN/IK run uses as its Controller
     controller_fmu: str = "python"
+    robot: Robot | None = None
 
     def __post_init__(self) -> None:
         if self.controller_fmu not in CONTROLLER_FMUS:
@@ -90,6 +136,14 @@ class Settings:
                 f"controller_fmu must be one of {sorted(CONTROLLER_FMUS)}, "
                 f"got {self.controller_fmu!r}"
             )
+        if self.preset is None:
+            self.preset = "table2" if is_mini(self.robot) else "none"
+        check_preset(self.preset, self.robot)
+
+    @property
+    def nominal(self) -> Robot:
+        """The robot of the runs (the IPAnema Mini if ``robot`` is None)."""
+        return ipanema_mini() if self.robot is None else self.robot
 
 
 def with_controller_fmu(spec: SystemSpec, controller_fmu: str) -> SystemSpec:
@@ -107,10 +161,151 @@ def with_controller_fmu(spec: SystemSpec, controller_fmu: str) -> SystemSpec:
     )
 
 
-def pose_of(name_or_xyz: str | tuple[float, float, float]) -> np.ndarray:
-    """The pose [r; 0, 0, 0] of a named position of Eq. 21 or of a point (m), orientation R = I."""
-    xyz = POSITIONS[name_or_xyz] if isinstance(name_or_xyz, str) else name_or_xyz
-    return np.array([*xyz, 0.0, 0.0, 0.0])
+def spatial_pose(robot: Robot, pose: Any) -> np.ndarray:
+    """The spatial pose [x, y, z, a, b, c] (6,) of a robot's (n,) pose (its degrees of freedom,
+    :attr:`cdpr.Robot.dof_index`; the others 0), or of a position (3,) at R = I."""
+    pose = np.asarray(pose, dtype=float).ravel()
+    if pose.shape == (3,) and robot.n != 3:
+        return np.r_[pose, 0.0, 0.0, 0.0]
+    index = getattr(robot, "dof_index", tuple(range(6)))
+    if pose.shape != (len(index),):
+        raise ValueError(
+            f"a pose of robot {robot.name!r} has {len(index)} coordinates, got {pose.shape[0]}"
+        )
+    out = np.zeros(6)
+    out[list(index)] = pose
+    return out
+
+
+def robot_home(robot: Robot | None = None) -> np.ndarray:
+    """The robot's home pose as a spatial pose (6,): where lines start and the runs calibrate."""
+    robot = robot or ipanema_mini()
+    return spatial_pose(robot, robot.home)
+
+
+def robot_points(robot: Robot | None = None) -> dict[str, np.ndarray]:
+    """The robot's named points (:attr:`cdpr.Robot.points`) as spatial poses (6,), file order."""
+    robot = robot or ipanema_mini()
+    return {k: spatial_pose(robot, v) for k, v in robot.points.items()}
+
+
+def pose_of(
+    name_or_xyz: str | tuple[float, float, float] | np.ndarray, robot: Robot | None = None
+) -> np.ndarray:
+    """The spatial pose (6,) of a named point of ``robot`` (default the Mini: Eq. 21's r0..r3;
+    ``"home"``: its home pose), or of a position (m, orientation R = I) or a full pose."""
+    robot = robot or ipanema_mini()
+    if isinstance(name_or_xyz, str):
+        points = robot_points(robot)
+        if name_or_xyz in points:
+            return points[name_or_xyz]
+        if name_or_xyz == "home":
+            return robot_home(robot)
+        raise ValueError(
+            f"robot {robot.name!r} has no point {name_or_xyz!r}; its points: "
+            f"{', '.join(['home', *points])} (or give coordinates x,y,z)"
+        )
+    x = np.asarray(name_or_xyz, dtype=float).ravel()
+    if x.shape == (6,):
+        return x.copy()
+    return spatial_pose(robot, x)
+
+
+def robot_hash(robot: Robot) -> str:
+    """SHA-256 of the robot's file (its content; the Robot's fields if it has no file)."""
+    source = Path(robot.source)
+    if source.is_file():
+        return hashlib.sha256(source.read_bytes()).hexdigest()
+    return hashlib.sha256(repr(robot).encode()).hexdigest()
+
+
+def robot_fmu_dir(robot: Robot | None, base: Path = DEFAULT_FMU_DIR) -> Path:
+    """The build directory of a robot's FMUs: ``base`` for the IPAnema Mini, else
+    ``<base>-<first 8 hex digits of robot_hash>`` (a changed robot file builds anew)."""
+    if is_mini(robot):
+        return Path(base)
+    return Path(f"{base}-{robot_hash(robot)[:8]}")  # type: ignore[arg-type]
+
+
+def robot_system(robot: Robot, fmu_dir: Path) -> Path:
+    """The FCN/IK loop's .ssd for ``robot``: the ``CdprFcn.ssd`` a build for it wrote into
+    ``fmu_dir`` (:func:`sims.cosim.loops.robot_systems`: m-sized ports, the FMUs' start values
+    for another robot than the Mini), else that loop generated into ``fmu_dir`` as
+    ``CdprFcn_<sha8 of the robot>.ssd`` (FMUs of another build of the same m)."""
+    from sims.cosim.loops import robot_systems
+
+    own = Path(fmu_dir) / FCN_LOOP_SSD.name
+    if own.is_file() and built_for(robot, fmu_dir):
+        return own
+    path = Path(fmu_dir) / f"{FCN_LOOP_SSD.stem}_{robot_hash(robot)[:8]}.ssd"
+    text = robot_systems(robot)[FCN_LOOP_SSD.name]
+    if not path.is_file() or path.read_text() != text:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text)
+    return path
+
+
+def built_robot_sha256(fmu_dir: Path) -> str | None:
+    """SHA-256 of the robot file the FMUs in ``fmu_dir`` were built for: the ``robot.toml`` that
+    ``build_all`` bundles into CdprPlant.fmu's resources (None: no CdprPlant.fmu, or a build
+    that bundles none, i.e. the IPAnema Mini's)."""
+    import zipfile
+
+    fmu = Path(fmu_dir) / "CdprPlant.fmu"
+    if not fmu.is_file():
+        return None
+    try:
+        z = zipfile.ZipFile(fmu)
+    except zipfile.BadZipFile:
+        raise ValueError(
+            f"{fmu} is not an FMU (not a zip archive); rebuild it with `cdpr-fcn build`"
+        ) from None
+    with z:
+        try:
+            return hashlib.sha256(z.read("resources/robot.toml")).hexdigest()
+        except KeyError:
+            return None
+
+
+def built_for(robot: Robot | None, fmu_dir: Path) -> bool:
+    """Whether the FMUs in ``fmu_dir`` were built for ``robot`` (None: the Mini)."""
+    sha = built_robot_sha256(fmu_dir)
+    if sha is None:
+        return is_mini(robot)
+    if robot is None:
+        robot = ipanema_mini()
+    return sha == robot_hash(robot) or (is_mini(robot) and sha == robot_hash(ipanema_mini()))
+
+
+def robot_parameters(
+    robot: Robot | None, controller: str, fmu_dir: Path | None = None
+) -> dict[str, Any]:
+    """The parameters that make the loop's FMUs run ``robot``: none for the IPAnema Mini and
+    none for FMUs built for ``robot`` (``fmu_dir``, :func:`built_for`: their start values are
+    the robot's); else, for an 8-cable robot on FMUs of another 8-cable build, its file for the
+    controller and the plant and the controller's limits, k_c and f_ref (the Python FMUs then
+    load the file at initialization; an FMU of another m refuses it, naming both m).
+
+    The MPC loop is refused on any robot but the Mini (its runs are the paper's comparison)."""
+    if is_mini(robot):
+        return {}
+    assert robot is not None
+    if controller == "mpc":
+        raise ValueError(
+            f"the MPC baseline runs only on the IPAnema Mini here, not on {robot.name!r}: "
+            "use --controller ik or fcn"
+        )
+    if fmu_dir is not None and built_for(robot, fmu_dir):
+        return {}
+    path = str(Path(robot.source).resolve())
+    return {
+        "Plant.robot_file": path,
+        "Controller.robot_file": path,
+        "Controller.f_min": float(robot.f_min),
+        "Controller.f_max": float(robot.f_max),
+        "Controller.k_c": float(robot.k_c),
+        "Controller.f_ref": float(robot.f_ref),
+    }
 
 
 def _params(settings: Settings, controller: str, x_start: np.ndarray) -> dict[str, Any]:
@@ -119,6 +314,7 @@ def _params(settings: Settings, controller: str, x_start: np.ndarray) -> dict[st
     p: dict[str, Any] = {"Plant.preset": settings.preset}
     if controller != "mpc":
         p["Controller.enable_fcn"] = controller == "fcn"
+    p.update(robot_parameters(settings.robot, controller, settings.fmu_dir))
     for i, v in enumerate(x_start, start=1):
         p[f"Plant.x0[{i}]"] = float(v)
         p[f"Trajectory.x_start[{i}]"] = float(v)
@@ -126,9 +322,17 @@ def _params(settings: Settings, controller: str, x_start: np.ndarray) -> dict[st
     return p
 
 
+def loop_path(settings: Settings) -> Path:
+    """The FCN/IK loop's .ssd: ``settings.system``, or for another robot than the Mini with the
+    default system the loop sized for it (:func:`robot_system`)."""
+    if settings.system == FCN_LOOP_SSD and not is_mini(settings.robot):
+        return robot_system(settings.nominal, settings.fmu_dir)
+    return Path(settings.system)
+
+
 def _system(settings: Settings, controller: str) -> SystemSpec:
     """The closed loop of a controller: the FCN/IK loop, or the MPC's force-actuated loop."""
-    return read_ssd(MPC_LOOP_SSD if controller == "mpc" else settings.system)
+    return read_ssd(MPC_LOOP_SSD if controller == "mpc" else loop_path(settings))
 
 
 def _run(
@@ -138,7 +342,7 @@ def _run(
     inputs: dict | None = None,
     system: SystemSpec | None = None,
 ) -> tuple[Result, float]:
-    spec = system if system is not None else read_ssd(settings.system)
+    spec = system if system is not None else read_ssd(loop_path(settings))
     spec = with_controller_fmu(spec, settings.controller_fmu)
     if settings.remote:
         from sims.hil.substitute import substitute
@@ -207,9 +411,11 @@ NOMINAL = ipanema_mini()
 P_SCALE = PAPER_GAINS["p_scale"]
 
 
-def p_measure(f: np.ndarray) -> np.ndarray | float:
-    """Eq. 12's p of cable forces f against the nominal robot's limits, (m,) or (k, m)."""
-    return violation_p(f, NOMINAL.f_min, NOMINAL.f_max, P_SCALE)
+def p_measure(f: np.ndarray, robot: Robot | None = None) -> np.ndarray | float:
+    """Eq. 12's p of cable forces f against ``robot``'s limits (default the IPAnema Mini),
+    (m,) or (k, m)."""
+    robot = NOMINAL if robot is None else robot
+    return violation_p(f, robot.f_min, robot.f_max, P_SCALE)
 
 
 def _save(out_dir: Path | None, name: str, res: Result, summary: dict[str, Any]) -> None:
@@ -221,7 +427,7 @@ def _save(out_dir: Path | None, name: str, res: Result, summary: dict[str, Any])
 
 
 def disturbance(
-    position: str,
+    position: str | tuple[float, float, float] | np.ndarray,
     controller: str,
     settings: Settings | None = None,
     *,
@@ -230,7 +436,7 @@ def disturbance(
     t_after: float = 2.0,
     ramp: float = PAYLOAD_RAMP_S,
     window: float = 0.5,
-    mass: float = PAYLOAD_MASS,
+    mass: float | None = None,
     out_dir: Path | None = None,
 ) -> tuple[dict[str, Any], Result]:
     """Section 4.3: hold the pose, settle, place ``mass`` on the platform, settle, remove it.
@@ -243,7 +449,11 @@ def disturbance(
     :data:`SETTLE_FRACTION` of its peak, :func:`settle_time`; None for IK),
     ``alpha_settle_off_s`` (the same from the start of removing it), ``ramp_s``; and the
     stationary per-cable forces ``f_cables``, ``f_cables_w`` (N) and platform positions
-    ``r_mm``, ``r_w_mm`` (mm, K0) the columns come from.
+    ``r_mm``, ``r_w_mm`` (mm, K0) the columns come from; ``mass`` (kg).
+
+    ``position``: a named point of the settings' robot or coordinates (m, R = I). ``mass``:
+    default :data:`PAYLOAD_MASS` (Section 4.3) on the Mini; another robot has to be given one
+    (:mod:`sims.experiments.study` derives it from the robot).
 
     ``controller="mpc"`` runs, but the MPC (docs/mpc.md) has no integral action and its model
     does not know the weight: measured with the defaults, the platform sinks 39 mm at r0 and
@@ -251,7 +461,15 @@ def disturbance(
     line does not offer it.
     """
     settings = settings or Settings()
-    x = pose_of(position)
+    robot = settings.nominal
+    x = pose_of(position, robot)
+    if mass is None:
+        if not is_mini(settings.robot):
+            raise ValueError(
+                f"disturbance on {robot.name!r}: give the payload mass (the paper's "
+                f"{PAYLOAD_MASS} kg is the Mini's)"
+            )
+        mass = PAYLOAD_MASS
     params = _params(settings, controller, x)
     for i, v in enumerate(x, start=1):
         params[f"Trajectory.x_goal[{i}]"] = float(v)
@@ -272,14 +490,15 @@ def disturbance(
     )
     before = _stationary(res, t_place - window, t_place)
     loaded = _stationary(res, t_remove - window, t_remove)
+    name = position if isinstance(position, str) else ",".join(f"{v:g}" for v in x[:3])
     summary = {
         "experiment": "disturbance",
-        "position": position,
+        "position": name,
         "controller": controller,
         "f_mean": float(before["f"].mean()),
         "f_mean_w": float(loaded["f"].mean()),
-        "p": p_measure(before["f"]),
-        "p_w": p_measure(loaded["f"]),
+        "p": p_measure(before["f"], robot),
+        "p_w": p_measure(loaded["f"], robot),
         "dr_mm": float(np.linalg.norm(loaded["r"] - before["r"]) * 1e3),
         "alpha_settle_s": (
             settle_time(res.time, res["Controller.alpha_norm"], t_place, t_end=t_remove)
@@ -292,6 +511,7 @@ def disturbance(
             else None
         ),
         "ramp_s": ramp,
+        "mass": float(mass),
         "f_cables": [float(v) for v in before["f"]],
         "f_cables_w": [float(v) for v in loaded["f"]],
         "r_mm": [float(v) * 1e3 for v in before["r"]],
@@ -299,12 +519,12 @@ def disturbance(
         "sim_s": stop,
         "wall_s": wall,
     }
-    _save(out_dir, f"disturbance_{position}_{controller}", res, summary)
+    _save(out_dir, f"disturbance_{name}_{controller}", res, summary)
     return summary, res
 
 
 def trajectory(
-    target: str,
+    target: str | tuple[float, float, float] | np.ndarray,
     speed: float,
     controller: str,
     settings: Settings | None = None,
@@ -314,7 +534,8 @@ def trajectory(
     a_max: float = DEFAULT_A_MAX,
     out_dir: Path | None = None,
 ) -> tuple[dict[str, Any], Result]:
-    """Section 4.4: from r0 to ``target`` at peak ``speed`` (m/s), then rest ``t_after`` s.
+    """Section 4.4: from r0 (the robot's home) to ``target`` (a named point of the settings'
+    robot, or coordinates) at peak ``speed`` (m/s), then rest ``t_after`` s.
 
     ``speed == 0`` is the static case (:func:`static_line`). Summary: ``f_dev_mean`` (mean over
     the motion of |mean force - f_ref|), ``p_mean``, ``p_max`` (Eq. 12 over the motion),
@@ -333,7 +554,8 @@ def trajectory(
     if speed < 0:
         raise ValueError(f"speed must be >= 0 m/s, got {speed}")
     settings = settings or Settings()
-    x0, x1 = pose_of("r0"), pose_of(target)
+    robot = settings.nominal
+    x0, x1 = robot_home(robot), pose_of(target, robot)
     profile = PointToPoint(x0, x1, speed, a_max, t_start)
     params = _params(settings, controller, x0)
     for i, v in enumerate(x1, start=1):
@@ -349,12 +571,13 @@ def trajectory(
     t_stop = profile.t_end
     stop = float(np.ceil((t_stop + t_after) / settings.step) * settings.step)
     res, wall = _run(settings, params, stop, system=_system(settings, controller))
-    summary = _motion_summary(res, t_start, t_stop, controller)
-    summary.update(_window_summary(res, profile))
+    summary = _motion_summary(res, t_start, t_stop, controller, robot)
+    summary.update(_window_summary(res, profile, robot))
+    name = _target_name(target, x1)
     summary.update(
         {
             "experiment": "trajectory",
-            "target": target,
+            "target": name,
             "speed": speed,
             # what ran: the acceleration limit and the distance cap the speed asked for
             "speed_peak": profile.v_peak,
@@ -363,19 +586,23 @@ def trajectory(
             "wall_s": wall,
         }
     )
-    _save(out_dir, f"trajectory_{target}_{speed:g}_{controller}", res, summary)
+    _save(out_dir, f"trajectory_{name}_{speed:g}_{controller}", res, summary)
     return summary, res
 
 
-def _window_summary(res: Result, profile: PointToPoint) -> dict[str, Any]:
+def _target_name(target: Any, pose: np.ndarray) -> str:
+    return target if isinstance(target, str) else ",".join(f"{v:g}" for v in pose[:3])
+
+
+def _window_summary(res: Result, profile: PointToPoint, robot: Robot) -> dict[str, Any]:
     """Figure 6's per-window figures (:func:`sims.experiments.metrics.trajectory_metrics`) of
-    the plant's forces and position against the nominal f_ref, and the profile's phase times."""
+    the plant's forces and position against the robot's f_ref, and the profile's phase times."""
     f = res.vector("Plant", "f")
     out = trajectory_metrics(
         res.time,
         f,
-        NOMINAL.f_ref,
-        p_measure(f),
+        robot.f_ref,
+        p_measure(f, robot),
         res.vector("Plant", "r"),
         res.vector("Trajectory", "x_des")[:, :3],
         profile.phase_times,
@@ -384,15 +611,17 @@ def _window_summary(res: Result, profile: PointToPoint) -> dict[str, Any]:
     return {**out, "phase_times": list(profile.phase_times)}
 
 
-def _motion_summary(res: Result, t_start: float, t_stop: float, controller: str) -> dict[str, Any]:
+def _motion_summary(
+    res: Result, t_start: float, t_stop: float, controller: str, robot: Robot
+) -> dict[str, Any]:
     t = res.time
     f = res.vector("Plant", "f")
-    p = p_measure(f)
+    p = p_measure(f, robot)
     motion = (t >= t_start) & (t <= t_stop)
     r = res.vector("Plant", "r")
     r_des = res.vector("Trajectory", "x_des")[:, :3]
     return {
-        "f_dev_mean": float(np.abs(f[motion].mean(axis=1) - NOMINAL.f_ref).mean()),
+        "f_dev_mean": float(np.abs(f[motion].mean(axis=1) - robot.f_ref).mean()),
         "p_mean": float(p[motion].mean()),
         "p_max": float(p[motion].max()),
         "pos_err_max_mm": float(np.linalg.norm(r - r_des, axis=1).max() * 1e3),
@@ -403,7 +632,7 @@ def _motion_summary(res: Result, t_start: float, t_stop: float, controller: str)
 
 
 def static_line(
-    target: str,
+    target: str | tuple[float, float, float] | np.ndarray,
     controller: str,
     settings: Settings | None = None,
     *,
@@ -413,14 +642,15 @@ def static_line(
     window: float = 0.05,
     out_dir: Path | None = None,
 ) -> tuple[dict[str, Any], Result]:
-    """The static case of Section 4.4: ``n_poses`` poses on the line r0 -> target.
+    """The static case of Section 4.4: ``n_poses`` poses on the line r0 (home) -> target.
 
     The desired pose moves to each pose on a short linear ramp, then holds; each pose is
     measured (mean force, p, |alpha|, |beta|) over the last ``window`` seconds of its hold.
     The trajectory component is left out and the controller's x_des is driven directly.
     """
     settings = settings or Settings()
-    x0, x1 = pose_of("r0"), pose_of(target)
+    robot = settings.nominal
+    x0, x1 = robot_home(robot), pose_of(target, robot)
     spec = _system(settings, controller)
     spec = replace(
         spec,
@@ -457,7 +687,7 @@ def static_line(
             {
                 "s_mm": float(s_points[k] * length * 1e3),
                 "f_mean": float(f.mean()),
-                "p": p_measure(f),
+                "p": p_measure(f, robot),
                 **{
                     key: (
                         float(res[f"Controller.{key}"][w].mean())
@@ -468,13 +698,14 @@ def static_line(
                 },
             }
         )
+    name = _target_name(target, x1)
     summary = {
         "experiment": "trajectory",
-        "target": target,
+        "target": name,
         "speed": 0.0,
         "speed_peak": 0.0,
         "controller": controller,
-        "f_dev_mean": float(np.mean([abs(r["f_mean"] - NOMINAL.f_ref) for r in rows])),
+        "f_dev_mean": float(np.mean([abs(r["f_mean"] - robot.f_ref) for r in rows])),
         "p_mean": float(np.mean([r["p"] for r in rows])),
         "p_max": float(max(r["p"] for r in rows)),
         "pos_err_max_mm": None,
@@ -486,5 +717,5 @@ def static_line(
         "sim_s": stop,
         "wall_s": wall,
     }
-    _save(out_dir, f"trajectory_{target}_0_{controller}", res, summary)
+    _save(out_dir, f"trajectory_{name}_0_{controller}", res, summary)
     return summary, res

@@ -8,7 +8,10 @@ script ``hil_socket_X.py`` (class ``XSocket(SocketSlave)``) plus, in ``resources
 * ``hil_interface.json``: the interface description from :func:`sims.hil.interface.describe_fmu`.
 
 It is built with pythonfmu through the project's pipeline (``sims.cosim.build``): model description
-fixed and ``fmpy validate``-clean. It declares no FMU-state support (the state is remote).
+fixed and ``fmpy validate``-clean. It declares no FMU-state support (the state is remote). A socket
+FMU mirroring an FMU built for a robot (``cdpr-fcn build --robot FILE``) has that FMU's m-sized
+variables, records the same robot (description and ``VendorAnnotations``) and carries it in its
+wire interface (:class:`sims.hil.protocol.Interface` ``robot``, for any robot but the Mini).
 """
 
 from __future__ import annotations
@@ -117,11 +120,56 @@ def build_socket_fmu(like: Path, out_dir: Path) -> Path:
         can_handle_variable_step=True,
     )
     fix_fmu(fmu, spec)
+    # the robot ``like`` was built for, recorded as in the project's FMUs (description and
+    # VendorAnnotations): the socket FMU stands for that robot's component
+    _copy_robot_record(fmu, like)
     _install_shim_if_available(fmu)
     problems = validate(fmu)
     if problems:
         raise BuildError(f"{fmu.name} does not validate:\n" + "\n".join(problems))
     return fmu
+
+
+def _copy_robot_record(fmu: Path, like: Path) -> None:
+    """Copy the robot record of ``like`` (``VendorAnnotations/Tool[@name="cdpr-fcn"]`` and the
+    description's "; built for robot ..." part, :func:`sims.cosim.build.record_robot`) into
+    the socket FMU ``fmu``; nothing if ``like`` records no robot."""
+    import os
+    import xml.etree.ElementTree as ET
+    import zipfile
+
+    from fcn_fmu.native.interface import VENDOR_TOOL
+
+    marker = "; built for robot "
+    with zipfile.ZipFile(like) as z:
+        theirs = ET.fromstring(z.read("modelDescription.xml"))
+    tool = next(
+        (t for t in theirs.iterfind("VendorAnnotations/Tool") if t.get("name") == VENDOR_TOOL),
+        None,
+    )
+    if tool is None:
+        return
+    built = (theirs.get("description") or "").partition(marker)[2]
+    tmp = fmu.with_suffix(".fmu.tmp")
+    with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as dst:
+        for item in src.infolist():
+            data = src.read(item.filename)
+            if item.filename == "modelDescription.xml":
+                root = ET.fromstring(data)
+                if built:
+                    described = (root.get("description") or "").partition(marker)[0]
+                    root.set("description", f"{described}{marker}{built}")
+                old = root.find("VendorAnnotations")
+                if old is not None:
+                    root.remove(old)
+                annotations = ET.Element("VendorAnnotations")
+                annotations.append(tool)
+                # schema order: ... DefaultExperiment, VendorAnnotations, ModelVariables, ...
+                root.insert(list(root).index(root.find("ModelVariables")), annotations)
+                ET.indent(root, space="  ")
+                data = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+            dst.writestr(item, data)
+    os.replace(tmp, fmu)
 
 
 def _install_shim_if_available(fmu: Path) -> None:

@@ -10,6 +10,7 @@ carried as float64 and are refused.
 from __future__ import annotations
 
 import hashlib
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +19,7 @@ from fmpy import read_model_description
 from .protocol import Interface, InterfaceVariable
 from .socket_fmu_slave import EXTRA_OUTPUTS, EXTRA_PARAMETERS
 
-__all__ = ["InterfaceError", "describe_fmu", "fmu_interface"]
+__all__ = ["InterfaceError", "describe_fmu", "fmu_interface", "fmu_robot", "wire_robot"]
 
 MIRRORED_CAUSALITIES = ("parameter", "input", "output")
 
@@ -43,12 +44,48 @@ def _start(v: Any, kind: str) -> Any:
     return str(v.start)
 
 
+def fmu_robot(fmu: str | Path) -> dict[str, Any] | None:
+    """The robot an FMU records it was built for (``cdpr-fcn build``:
+    ``VendorAnnotations/Tool[@name="cdpr-fcn"]/Robot``, :func:`sims.cosim.build.record_robot`):
+    ``{"name", "sha256" (of the robot file), "m", "n"}``, or None for an FMU that records none."""
+    from fcn_fmu.native.interface import built_for
+
+    with zipfile.ZipFile(fmu) as z:
+        record = built_for(z.read("modelDescription.xml"))
+    if not record.get("robot_sha256"):
+        return None
+    return {
+        "name": record.get("robot_name", ""),
+        "sha256": record["robot_sha256"],
+        "m": int(record["m"]) if record.get("m") else None,
+        "n": int(record["n"]) if record.get("n") else None,
+    }
+
+
+def _mini_sha256() -> str:
+    from cdpr import ipanema_mini
+
+    return hashlib.sha256(Path(ipanema_mini().source).read_bytes()).hexdigest()
+
+
+def wire_robot(record: dict[str, Any] | None) -> str | None:
+    """The interface's robot token ``"SHA256 NAME"`` (:class:`sims.hil.protocol.Interface`) of a
+    robot record (:func:`fmu_robot`): None for no record and for the IPAnema Mini (whose FMUs'
+    interface, and hash, are those of a build without robots)."""
+    if record is None or record["sha256"] == _mini_sha256():
+        return None
+    name = "_".join(str(record["name"]).split()) or "-"
+    return f"{record['sha256']} {name}"
+
+
 def describe_fmu(fmu: str | Path) -> dict[str, Any]:
     """The interface description bundled into a socket FMU (``hil_interface.json``).
 
     ``variables``: the mirrored parameters, inputs and outputs in model-description order with
     name, type, causality, variability, initial, unit, start and description; ``interface_text``
-    and ``interface_hash`` (hex): the canonical wire interface (inputs, outputs) and its SHA-256.
+    and ``interface_hash`` (hex): the canonical wire interface (inputs, outputs; the robot the
+    FMU was built for if it is not the Mini) and its SHA-256; ``robot``: the FMU's robot record
+    (:func:`fmu_robot`, None if it has none) and ``wire_robot`` its interface token.
     """
     fmu = Path(fmu)
     md = read_model_description(str(fmu), validate=False)
@@ -104,12 +141,15 @@ def describe_fmu(fmu: str | Path) -> dict[str, Any]:
                 "description": v.description,
             }
         )
+    robot = fmu_robot(fmu)
+    token = wire_robot(robot)
     iface = Interface.from_variables(
         [
             InterfaceVariable(v["causality"], v["type"], v["name"], v["unit"])
             for v in variables
             if v["causality"] in ("input", "output")
-        ]
+        ],
+        token,
     )
     return {
         "format": "cdpr-hil-socket-description 1",
@@ -120,6 +160,8 @@ def describe_fmu(fmu: str | Path) -> dict[str, Any]:
         "variables": variables,
         "interface_text": iface.text,
         "interface_hash": iface.hash.hex(),
+        "robot": robot,
+        "wire_robot": token,
     }
 
 

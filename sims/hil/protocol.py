@@ -97,6 +97,8 @@ KIND_NAMES = {
 KINDS = {v: k for k, v in KIND_NAMES.items()}
 
 INTERFACE_HEADER_LINE = "cdpr-hil-interface 1"
+#: the interface text's optional second line: ``robot <SHA-256 of the robot file> <name>``
+ROBOT_LINE = "robot"
 
 
 class ErrorCode:
@@ -194,23 +196,40 @@ class InterfaceVariable:
 
 @dataclass(frozen=True)
 class Interface:
-    """The exchanged variables in wire order: inputs (STEP values) then outputs (REPLY values)."""
+    """The exchanged variables in wire order: inputs (STEP values) then outputs (REPLY values).
+
+    ``robot``: the robot the FMU was built for, ``"<SHA-256 of its file> <name>"`` (the name's
+    whitespace as ``_``), for an FMU built for another robot than the IPAnema Mini (None: the
+    Mini's FMUs and FMUs that record no robot). It is part of the interface text and so of the
+    hash: a socket FMU mirroring one robot's FMU cannot drive a peer serving another robot's,
+    even of the same m (docs/hil-protocol.md, section 7).
+    """
 
     inputs: tuple[InterfaceVariable, ...]
     outputs: tuple[InterfaceVariable, ...]
+    robot: str | None = None
 
     @classmethod
-    def from_variables(cls, variables: list[InterfaceVariable]) -> Interface:
+    def from_variables(
+        cls, variables: list[InterfaceVariable], robot: str | None = None
+    ) -> Interface:
         """Split ``variables`` (in value-reference order) into inputs and outputs."""
+        if robot is not None and (len(robot.split(" ")) != 2 or "\n" in robot):
+            raise ValueError(f"robot must be 'SHA256 NAME' without other spaces, got {robot!r}")
         return cls(
             tuple(v for v in variables if v.causality == "input"),
             tuple(v for v in variables if v.causality == "output"),
+            robot,
         )
 
     @property
     def text(self) -> str:
-        """The canonical interface text: a header line, one line per variable, LF-terminated."""
-        lines = [INTERFACE_HEADER_LINE] + [v.line() for v in self.inputs + self.outputs]
+        """The canonical interface text: a header line, ``robot SHA256 NAME`` if the FMU was
+        built for another robot than the Mini, one line per variable, LF-terminated."""
+        lines = [INTERFACE_HEADER_LINE]
+        if self.robot is not None:
+            lines.append(f"{ROBOT_LINE} {self.robot}")
+        lines += [v.line() for v in self.inputs + self.outputs]
         return "\n".join(lines) + "\n"
 
     @property
@@ -235,7 +254,14 @@ class Interface:
         if not lines or lines[0] != INTERFACE_HEADER_LINE or lines[-1] != "":
             raise ProtocolError(ErrorCode.MALFORMED, "interface text has no valid header line")
         variables = []
-        for line in lines[1:-1]:
+        body = lines[1:-1]
+        robot = None
+        if body and body[0].startswith(ROBOT_LINE + " "):
+            robot = body[0][len(ROBOT_LINE) + 1 :]
+            if len(robot.split(" ")) != 2:
+                raise ProtocolError(ErrorCode.MALFORMED, f"bad robot line {body[0]!r}")
+            body = body[1:]
+        for line in body:
             parts = line.split(" ")
             if len(parts) != 4 or parts[0] not in ("input", "output"):
                 raise ProtocolError(ErrorCode.MALFORMED, f"bad interface line {line!r}")
@@ -243,7 +269,7 @@ class Interface:
                 raise ProtocolError(ErrorCode.MALFORMED, f"bad type in interface line {line!r}")
             unit = None if parts[3] == "-" else parts[3]
             variables.append(InterfaceVariable(parts[0], parts[1], parts[2], unit))
-        return Interface.from_variables(variables)
+        return Interface.from_variables(variables, robot)
 
 
 def interface_difference(mine: Interface, theirs_text: str) -> str:

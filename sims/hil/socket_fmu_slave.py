@@ -77,7 +77,8 @@ class SocketSlave(FmuSlave):
             self._mirror(v)
             if v["causality"] in ("input", "output"):
                 wire.append(P.InterfaceVariable(v["causality"], v["type"], v["name"], v["unit"]))
-        self.interface = P.Interface.from_variables(wire)
+        # the robot of the mirrored FMU (another robot than the Mini): part of the interface
+        self.interface = P.Interface.from_variables(wire, desc.get("wire_robot"))
         self.add_parameter("host", "127.0.0.1", description="HIL peer host name or address")
         self.add_parameter("port", 0, description="HIL peer TCP port (must be set)")
         self.add_parameter("mode", "lockstep", description="lockstep or realtime")

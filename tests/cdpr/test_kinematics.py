@@ -135,7 +135,10 @@ def test_pulley_geometry_is_tangent():
     np.testing.assert_allclose(
         np.linalg.norm(free, axis=1) + ROBOT.pulley_radius * kin.wrap, kin.l, atol=1e-12
     )
-    # the tangent point lies on the pulley circle, and the cable is perpendicular to its radius
+    # the tangent point lies on the pulley circle, and the cable is perpendicular to its radius.
+    # t - c cancels coordinates of up to |a| = 0.53 m to a radius r_p = 0.01 m: a relative error
+    # of a few eps |a| / r_p ~ 1e-14 (2.2e-15 measured; rel=1e-12 bound), and the dot product
+    # with the unit u an absolute one of a few eps |a| ~ 4e-16 m (3.4e-17 measured; 1e-14 bound)
     centre_dir = np.cross(ROBOT.swivel_axis, np.cross(free, ROBOT.swivel_axis))
     del centre_dir  # (plane check below is enough)
     for i in range(ROBOT.m):

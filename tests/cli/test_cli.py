@@ -1,6 +1,7 @@
 """The cdpr-fcn command line: --help everywhere, --json prints exactly one JSON object."""
 
 import json
+import zipfile
 from pathlib import Path
 
 import pytest
@@ -73,7 +74,7 @@ def test_build_reports_each_file_and_its_validation(tmp_path, capsys):
     assert {Path(f["file"]).name for f in by_kind["interface sheet"]} == {f"{n}.md" for n in names}
     assert all(f["valid"] is None for f in by_kind["interface sheet"])
     (ssp,) = by_kind["ssp"]
-    assert ssp["file"] == str(tmp_path / "CdprFcn.ssp") and ssp["valid"] is True
+    assert ssp["file"] == str(out / "CdprFcn.ssp") and ssp["valid"] is True
     assert result["fmus"] == [f["file"] for f in by_kind["fmu"]]
 
 
@@ -117,7 +118,7 @@ def test_fmu_dir_rebuilds_a_build_from_other_sources(
     calls: list[Path] = []
     monkeypatch.setattr(build, "build_all", lambda out, robot_file=None: calls.append(out))
     for name in ("Trajectory.fmu", "FcnController.fmu", "CdprPlant.fmu"):
-        (tmp_path / name).write_bytes(b"")
+        zipfile.ZipFile(tmp_path / name, "w").close()  # FMUs that bundle no robot: the Mini's
     common.fmu_dir(str(tmp_path))
     assert calls == []  # no stamp: not judged
     (tmp_path / build.FINGERPRINT_FILE).write_text("0" * 64 + "\n")

@@ -376,8 +376,12 @@ def test_an_instance_dead_after_fmi2fatal_is_replaced(
 
     with InstancePool() as pool:
         simulate(FCN_LOOP_SSD, fmu_dir, 0.005, DT, pool=pool, record=["Plant.f[1]"])
+        # the classes the instances run: each FMU's own module set (fmu_common.module_sets)
+        loader = sys.modules["cdpr_fcn_module_sets"]
         slaves = {
-            m.CdprPlant for n, m in list(sys.modules.items()) if n.endswith("plant_fmu.slave")
+            ms.modules["plant_fmu.slave"].CdprPlant
+            for ms in list(loader._SETS.values())
+            if "plant_fmu.slave" in ms.modules
         }
         calls = {"n": 0}
         for cls in slaves:

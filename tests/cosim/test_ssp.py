@@ -5,16 +5,17 @@ from __future__ import annotations
 import zipfile
 from pathlib import Path
 
+from sims.cosim.build import SSP_FILE
 from sims.cosim.ssp import SSD_NAME, main, validate_ssp
 
 
 def test_the_built_archive_is_valid(built_fmus):
-    archive = built_fmus["CdprPlant"].parent.parent / "CdprFcn.ssp"
+    archive = built_fmus["CdprPlant"].parent / SSP_FILE
     assert validate_ssp(archive) == []
 
 
 def test_an_archive_without_its_fmus_or_ssd_is_invalid(built_fmus, tmp_path):
-    archive = built_fmus["CdprPlant"].parent.parent / "CdprFcn.ssp"
+    archive = built_fmus["CdprPlant"].parent / SSP_FILE
     broken = tmp_path / "broken.ssp"
     with zipfile.ZipFile(archive) as src, zipfile.ZipFile(broken, "w") as dst:
         for item in src.infolist():

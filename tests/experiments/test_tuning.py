@@ -368,6 +368,7 @@ def test_csv_plain_header(tmp_path, data2):
     rows = np.column_stack([data2.time, data2.f_ref, data2.f_mean])
     np.savetxt(path, rows, delimiter=";", header="Time;F_REF;f_mean", comments="", fmt="%.10g")
     d = read_step_csv(path)
+    # "%.10g" keeps 10 significant digits: a relative error of at most 5e-10 (3.6e-10 measured)
     np.testing.assert_allclose(d.f_mean, data2.f_mean, rtol=1e-9)
     assert d.step_index == data2.step_index and d.K_p is None
 

@@ -181,7 +181,12 @@ def test_force_correction_matches_equations(f, x, p_scale):
     assert p == pytest.approx(p_r, rel=1e-14)
     np.testing.assert_allclose(delta_f, delta_r, rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(alpha, alpha_r, rtol=1e-10, atol=1e-12)
-    np.testing.assert_allclose(alpha, N.T @ delta_f, rtol=1e-14, atol=1e-14)
+    # the kernel's loop and BLAS's gemv sum the same m products in other orders (and may fuse
+    # them): each is within gamma_m |N|^T |delta_f| of the exact sum (the dot-product bound,
+    # Higham, Accuracy and Stability, Sec. 3.1), so they differ by at most m eps |N|^T |delta_f|
+    # (~1e-14 for forces of tens of N: the former bare 1e-14 sat at the edge, issue 21)
+    dot_tol = len(f) * np.finfo(float).eps * (np.abs(N).T @ np.abs(delta_f))
+    assert np.all(np.abs(alpha - N.T @ delta_f) <= dot_tol), (alpha, N.T @ delta_f, dot_tol)
     # Eq. 13 keeps the magnitude ||f^||
     assert np.linalg.norm(delta_f) == pytest.approx(np.linalg.norm(f - f_ref), rel=1e-12)
 

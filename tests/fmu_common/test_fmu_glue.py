@@ -51,7 +51,8 @@ def test_exception_in_step_is_logged_and_reported_not_fatal(open_fmu, glue_probe
         probe.set(u=1.0)
     assert info.value.status == FMI2_ERROR
     assert _step_fails(probe, 0.01, 0.01).status == FMI2_ERROR
-    assert "in the error state since fmi2DoStep: ValueError" in probe.errors()[-1]
+    # (the FMI shim refuses it and names the first error)
+    assert "in the error state since: [inst] fmi2DoStep failed: ValueError" in probe.errors()[-1]
     # ... but the instance can still be read, and is freed by the fixture without crashing.
     assert len(probe.real("u")) == 1
 
@@ -77,10 +78,10 @@ def test_nan_input_is_rejected_with_its_name(open_fmu, glue_probe_fmu) -> None:
 def test_error_in_setter_is_logged_and_fails_the_next_step(open_fmu, glue_probe_fmu) -> None:
     probe = open_fmu(glue_probe_fmu)
     _init(probe)
-    with pytest.raises(FMICallException) as info:  # an Integer variable: TypeError inside
+    with pytest.raises(FMICallException) as info:  # an Integer variable: the FMI shim refuses
         probe.fmu.setReal([probe.vr["samples"]], [3.0])
     assert info.value.status == FMI2_ERROR
-    assert "fmi2SetReal failed: TypeError" in probe.errors()[0]
+    assert "fmi2SetReal: no Real variable has the value reference" in probe.errors()[0]
     _step_fails(probe, 0.0, 0.01)
 
 

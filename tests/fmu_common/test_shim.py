@@ -142,6 +142,13 @@ def test_shimmed_fmu_layout_and_validation(shim_probe_fmu: Path) -> None:
     (code,) = [v for v in md.modelVariables if v.name == ERROR_CODE_VARIABLE]
     assert (code.type, code.causality, code.variability) == ("Integer", "local", "discrete")
     assert f"error_code_vr={code.valueReference}\n" in config
+    # the state machine's variable table: one line per variable, FMI 2.0 defaults applied
+    assert (
+        f"var=I {code.valueReference} local discrete calculated {ERROR_CODE_VARIABLE}\n" in config
+    )
+    (u,) = [v for v in md.modelVariables if v.name == "u"]
+    assert f"var=R {u.valueReference} input continuous " in config
+    assert config.count("\nvar=") == len(md.modelVariables)
     assert "original=ShimProbe_pythonfmu.so\n" in config
     path, soname = shim.libpython()
     assert f"libpython={path}\n" in config and f"libpython_soname={soname}\n" in config
@@ -208,9 +215,9 @@ def test_errors_in_initialization_and_setters_are_fmi2error(
     try:
         inst.fmu.setupExperiment(startTime=0.0)
         inst.fmu.enterInitializationMode()
-        # A Boolean value for a Real: pythonfmu raises TypeError inside the guarded setter.
+        # A Boolean value for a Real: the shim's variable table has no Boolean at that reference.
         assert _status(inst.fmu.setBoolean, [inst.vr["u"]], [True]) == FMI2_ERROR
-        assert "fmi2SetBoolean failed: TypeError" in inst.messages[0][1]
+        assert "fmi2SetBoolean: no Boolean variable has the value reference" in inst.messages[0][1]
         inst.fmu.reset()  # clears the error state
         inst.fmu.setupExperiment(startTime=0.0)
         inst.fmu.enterInitializationMode()
@@ -226,9 +233,17 @@ def test_python_exception_outside_the_glue_is_fmi2error_and_the_instance_can_be_
 ) -> None:
     inst = instantiate(shim_probe_fmu, tmp_path / "a")
     inst.init()
-    # An unknown value reference: KeyError in pythonfmu's getter, which pythonfmu reports as
-    # fmi2Fatal after releasing the instance's Python objects; the shim reports fmi2Error ...
+    # An unknown value reference is the shim's fmi2Error (pythonfmu would raise: fatal) ...
     assert _status(inst.fmu.getReal, [9999]) == FMI2_ERROR
+    assert "fmi2GetReal: no Real variable has the value reference 9999" in inst.messages[-1][1]
+    inst.fmu.reset()  # ... an ordinary error: reset brings the instance back
+    inst.init()
+    # Bytes that are not a pickled state: the exception escapes pythonfmu's deserialization,
+    # which reports fmi2Fatal after releasing the instance's Python objects; the shim reports
+    # fmi2Error ... (first byte: the shim's state-machine byte, step complete)
+    with pytest.raises(FMICallException) as info:
+        inst.fmu.deSerializeFMUstate(b"\x04 not a pickle")
+    assert info.value.status == FMI2_ERROR
     assert any(s == FMI2_FATAL and "Fatal py exception" in m for s, m in inst.messages)
     # ... and refuses everything but fmi2FreeInstance from then on (no use of freed objects).
     for call, args in ((inst.fmu.doStep, (0.0, 0.05)), (inst.fmu.reset, ())):
@@ -308,3 +323,34 @@ def test_prebuilt_shim_is_used_without_a_compiler(
         assert _status(inst.fmu.doStep, 0.05, 0.5) == FMI2_DISCARD
     finally:
         inst.fmu.freeInstance()
+
+
+def test_variable_table_applies_the_fmi2_defaults() -> None:
+    """Missing causality/variability/initial get FMI 2.0's defaults (section 2.2.7)."""
+    xml = b"""<fmiModelDescription><CoSimulation modelIdentifier="M"/><ModelVariables>
+      <ScalarVariable name="p" valueReference="3" causality="parameter" variability="fixed">
+        <Real start="1"/></ScalarVariable>
+      <ScalarVariable name="y" valueReference="4" causality="output"><Real/></ScalarVariable>
+      <ScalarVariable name="k" valueReference="5" variability="constant">
+        <Integer start="2"/></ScalarVariable>
+      <ScalarVariable name="u" valueReference="6" causality="input" variability="discrete">
+        <Boolean start="false"/></ScalarVariable>
+      <ScalarVariable name="e" valueReference="7" causality="parameter" variability="tunable">
+        <Enumeration declaredType="T" start="1"/></ScalarVariable>
+      <ScalarVariable name="a b" valueReference="8" initial="approx"><String start=""/>
+        </ScalarVariable>
+    </ModelVariables></fmiModelDescription>"""
+    identifier, error_vr, table = shim._model_info(xml)
+    assert (identifier, error_vr) == ("M", None)
+    assert table == [
+        ("R", 3, "parameter", "fixed", "exact", "p"),
+        ("R", 4, "output", "continuous", "calculated", "y"),
+        ("I", 5, "local", "constant", "exact", "k"),
+        ("B", 6, "input", "discrete", "none", "u"),
+        ("I", 7, "parameter", "tunable", "exact", "e"),
+        ("S", 8, "local", "continuous", "approx", "a b"),
+    ]
+    assert (
+        "\nvar=S 8 local continuous approx a b\n"
+        in shim._config("M_pythonfmu.so", None, table).decode()
+    )

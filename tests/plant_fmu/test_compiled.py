@@ -3,13 +3,17 @@
 ``compiled_closed_loop.npz`` holds a short closed loop (FCN controller and plant, the default
 plant with Table 2's model errors, r0 -> r3 at 1 m/s) made by the UNCOMPILED code: the same
 source with ``NUMBA_DISABLE_JIT=1``. The compiled run must give the same forces and lengths to
-1e-9 N / 1e-12 m ("compiling changes no result", issue 13). When the plant model or the FCN
-controller changes on purpose, regenerate it (it refuses to run with the compiler on)::
+what rounding allows (:func:`_tolerances`: 100 roundings of Eq. 7's force, ~1e-9 N, and of a
+cable length, ~2e-14 m; "compiling changes no result", issue 13). When the plant model or the
+FCN controller changes on purpose, regenerate it (it refuses to run with the compiler on)::
 
     NUMBA_DISABLE_JIT=1 python tests/plant_fmu/test_compiled.py --write
 
-The same test also runs with the compiler off (tests/cdpr/test_jit.py), where the run must equal
-the stored one exactly.
+The same test also runs with the compiler off (tests/cdpr/test_jit.py), with the same bounds: on
+the machine that wrote the reference the run equals it bit for bit, but another BLAS kernel or
+CPU path reorders the same sums (OPENBLAS_CORETYPE=Prescott on an AMD EPYC: f 2.0e-12 N, f_true
+3.0e-11 N, l 3.3e-16 m, issue 21), so bit equality would test the machine, not the code. A
+reference left stale by a change of the model is off by far more than rounding.
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ from trajectory_fmu.profile import PointToPoint
 
 REFERENCE = Path(__file__).with_name("compiled_closed_loop.npz")
 DT = 1e-3
+EPS = float(np.finfo(float).eps)
 STEPS = 250  # through the acceleration and into the cruise of r0 -> r3
 
 
@@ -52,15 +57,35 @@ def closed_loop(steps: int = STEPS) -> dict[str, np.ndarray]:
     return out
 
 
+def _tolerances(ref: dict[str, np.ndarray]) -> dict[str, float]:
+    """Bounds on |run - reference| when only the order of the floating-point operations
+    differs (compiled against uncompiled code, FMA contraction, another BLAS kernel).
+
+    One rounding of Eq. 7's force f = k_c (l / L0 - 1), l / L0 ~ 1, is eps k_c with the TRUE
+    k_c (robot k_c * stiffness_ratio * (1 + k_c_rel), 39.0 kN here): 8.7e-12 N; one rounding of
+    a length is eps max l (0.95 m). Each step's forces are a few dozen operations from the
+    lengths and the loop is stable (a rounding error is damped, not amplified, over the 250
+    steps), so 100 roundings bound the difference: 8.7e-10 N and 100 eps max l = 2.1e-14 m
+    (measured at most 3.0e-11 N and 3.3e-16 m, issue 21). The two agree: a force error moves
+    the platform by ~ it / (k_c / l), 2e-14 m for 8.7e-10 N. A stale reference is off by orders
+    of magnitude more.
+    """
+    f_tol = _force_tolerance()
+    return {"f": f_tol, "f_true": f_tol, "l": 100.0 * EPS * float(np.max(ref["l"]))}
+
+
+def _force_tolerance() -> float:
+    """100 roundings of Eq. 7's force with the true k_c of the plant under test, N."""
+    return 100.0 * EPS * CdprPlant(ipanema_mini(), errors="table2").true_robot.k_c
+
+
 def test_closed_loop_equals_the_uncompiled_reference():
     ref = np.load(REFERENCE)
     run = closed_loop()
     assert np.ptp(ref["f_true"]) > 5.0  # the run really moves the forces
-    for name, tol in (("f", 1e-9), ("f_true", 1e-9), ("l", 1e-12)):
+    for name, tol in _tolerances(ref).items():
         dev = float(np.max(np.abs(run[name] - ref[name])))
-        print(f"{name}: max |compiled - uncompiled| = {dev:.3g}")
-        if not JIT_ENABLED:
-            assert dev == 0.0, f"{name} differs from its own reference by {dev}: regenerate it"
+        print(f"{name}: max |compiled - uncompiled| = {dev:.3g} (bound {tol:.3g})")
         assert dev <= tol, (
             f"{name} is {dev:.3g} from the uncompiled reference (tolerance {tol}); if the model "
             "changed on purpose, regenerate it (module docstring)"
@@ -91,7 +116,9 @@ def test_sensor_chain_and_payload_with_and_without_the_compiler(tmp_path):
     assert np.ptp(compiled[:, :8]) > 1.0
     dev = np.max(np.abs(python - compiled), axis=0)
     print(f"max |compiled - Python|: f {dev[:8].max():.3g} N, y {dev[8:].max():.3g}")
-    assert dev[:8].max() <= 1e-9 and dev[8:14].max() <= 1e-12
+    # the bounds of _tolerances: 100 roundings of the force, and of a coordinate of the pose
+    # (~|r| + |phi| <= 1 m / rad here; |A| <= 1 maps it to the lengths with the same bound)
+    assert dev[:8].max() <= _force_tolerance() and dev[8:14].max() <= 100.0 * EPS * 1.0
 
 
 def open_loop(steps: int = 120) -> np.ndarray:

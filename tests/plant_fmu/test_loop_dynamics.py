@@ -23,7 +23,7 @@ from plant_fmu.model import CdprPlant
 from plant_fmu.params import DriveParams, SensorParams
 from plant_fmu.presets import LOOP_PRESETS
 from trajectory_fmu.profile import DEFAULT_A_MAX, PointToPoint
-from trajectory_fmu.slave import DEFAULT_GOAL
+from trajectory_fmu.slave import default_motion
 
 DT = 1e-3
 IDEAL_SENSOR = SensorParams(average_cycles=0, lowpass_hz=0.0, delay_cycles=0)
@@ -287,7 +287,11 @@ def test_default_closed_loop_on_the_default_motion(robot):
     Trajectory FMU's default motion (r0 -> r3 at 1 m/s, which ends outside the wrench-feasible
     workspace, so p > 1 there), Jacobi at 1 ms: no cable below 1 N or above f_max + 5 N, and
     the loop settles at r3 instead of oscillating."""
-    profile = PointToPoint(np.zeros(6), np.array(DEFAULT_GOAL), 1.0, DEFAULT_A_MAX, 0.0)
+    # the Mini's r0 -> r3 at 1 m/s, 27 m/s^2 (its robot file's [trajectory])
+    x_start, x_goal, v_max, a_max = default_motion()
+    assert np.array_equal(x_goal, robot.spatial_pose(robot.point("r3")))
+    assert (v_max, a_max) == (1.0, DEFAULT_A_MAX)
+    profile = PointToPoint(np.array(x_start), np.array(x_goal), v_max, a_max, 0.0)
     ctrl = FcnController(robot, **PAPER_GAINS, T_f=T_F_DEFAULT)
     _, fm, ft = jacobi_loop(CdprPlant(robot), ctrl, 1000, x_des=profile.pose)
     print(

@@ -170,10 +170,13 @@ hidden = {m: importlib.util.find_spec(m) is None for m in project}
 from fmpy import extract, simulate_fmu
 unzip = extract(sys.argv[2], unzipdir=sys.argv[3])
 result = simulate_fmu(unzip, stop_time=0.4, output_interval=0.1, output=["x_des[1]", "phase"])
+# the FMU's packages live in its module set (fmu_common.module_sets), not in sys.modules
+(ms,) = sys.modules["cdpr_fcn_module_sets"]._SETS.values()
 print(json.dumps({
     "hidden": hidden,
     "loaded_from": {
-        m: sys.modules[m].__file__ for m in ("fmu_common", "trajectory_fmu", "pythonfmu")
+        **{m: ms.modules[m].__file__ for m in ("fmu_common", "trajectory_fmu", "cdpr")},
+        "pythonfmu": sys.modules["pythonfmu"].__file__,
     },
     "x1": [float(v) for v in result["x_des[1]"]],
     "phase": [int(v) for v in result["phase"]],

@@ -13,6 +13,9 @@
    divided by the unit roundoff; dlarfg rescales below it. */
 #define FCN_SAFMIN (2.2250738585072014e-308 / 1.1102230246251565e-16)
 
+/* The robot's rows of the spatial pose and A^T (cdpr.Robot.dof_index). */
+static const int fcn_dof_rows[FCN_N] = {FCN_DOF_ROWS};
+
 FCN_API void fcn_rotation_matrix(const double phi[3], double R[3][3])
 {
     const double ca = cos(phi[0]), sa = sin(phi[0]);
@@ -44,7 +47,7 @@ static double fcn_remainder(double x, double y)
 }
 
 FCN_API FcnStatus fcn_inverse_kinematics(const FcnParams *p, const double x[6], double l[FCN_M],
-                                         double AT[FCN_N][FCN_M], int *cable)
+                                         double AT[FCN_SPATIAL_N][FCN_M], int *cable)
 {
     double R[3][3];
     double Rb[FCN_M][3];
@@ -126,6 +129,29 @@ FCN_API FcnStatus fcn_inverse_kinematics(const FcnParams *p, const double x[6], 
         AT[5][i] = Rb[i][0] * u[i][1] - Rb[i][1] * u[i][0];
     }
     return FCN_OK;
+}
+
+FCN_API void fcn_structure_matrix(double AT6[FCN_SPATIAL_N][FCN_M], double AT[FCN_N][FCN_M])
+{
+    int r, i;
+    for (r = 0; r < FCN_N; r++) {
+        for (i = 0; i < FCN_M; i++) {
+            AT[r][i] = AT6[fcn_dof_rows[r]][i];
+        }
+    }
+}
+
+FCN_API int fcn_locked_coordinate(const double x[6])
+{
+    int i, r = 0;
+    for (i = 0; i < FCN_SPATIAL_N; i++) {
+        if (r < FCN_N && fcn_dof_rows[r] == i) {
+            r++; /* a degree of freedom: any value */
+        } else if (!(x[i] == 0.0)) {
+            return i + 1;
+        }
+    }
+    return 0;
 }
 
 /* LAPACK dlapy2: sqrt(x^2 + y^2) without unnecessary overflow. */
@@ -213,7 +239,6 @@ FCN_API FcnStatus fcn_nullspace(double AT[FCN_N][FCN_M], double N_tilde[FCN_M][F
     /* W[j] is column j of A = (A^T)^T, i.e. row j of A^T: Householder works on columns */
     double W[FCN_N][FCN_M];
     double tau[FCN_N];
-    double q[FCN_M];
     double r_max = 0.0, r_min = HUGE_VAL;
     int i, j, c, k;
 
@@ -236,22 +261,104 @@ FCN_API FcnStatus fcn_nullspace(double AT[FCN_N][FCN_M], double N_tilde[FCN_M][F
     if (!(r_min > FCN_RANK_TOL * r_max)) {
         return FCN_RANK_DEFICIENT;
     }
-    /* dorg2r, columns n+1..m of Q = H_1 ... H_n I: the reflectors applied last to first */
-    for (k = 0; k < FCN_K; k++) {
-        for (i = 0; i < FCN_M; i++) {
-            q[i] = i == FCN_N + k ? 1.0 : 0.0;
+    /* dorg2r, columns n+1..m of Q = H_1 ... H_n I: the reflectors applied last to first, each
+       to the k columns side by side. Every column gets fcn_reflect's operations in fcn_reflect's
+       order (the columns are independent, so interleaving them changes no number; it lets the
+       k sums proceed in parallel instead of one after the other: 0.90 -> 0.74 us for m = 12,
+       0.43 -> 0.37 us for the IPAnema Mini on the AMD EPYC of the bench). */
+    for (i = 0; i < FCN_M; i++) {
+        for (k = 0; k < FCN_K; k++) {
+            N_tilde[i][k] = i == FCN_N + k ? 1.0 : 0.0;
         }
-        for (j = FCN_N - 1; j >= 0; j--) {
-            fcn_reflect(FCN_M - j, &W[j][j + 1], tau[j], &q[j]);
+    }
+    for (j = FCN_N - 1; j >= 0; j--) {
+        const double *v = &W[j][j + 1]; /* v_i of H_j at rows j+1..m-1 */
+        double w[FCN_K];
+        if (tau[j] == 0.0) {
+            continue;
         }
-        for (i = 0; i < FCN_M; i++) {
-            N_tilde[i][k] = q[i];
+        for (k = 0; k < FCN_K; k++) {
+            w[k] = N_tilde[j][k];
+        }
+        for (i = j + 1; i < FCN_M; i++) {
+            const double v_i = v[i - j - 1];
+            for (k = 0; k < FCN_K; k++) {
+                w[k] += N_tilde[i][k] * v_i;
+            }
+        }
+        for (k = 0; k < FCN_K; k++) {
+            w[k] = -tau[j] * w[k];
+            N_tilde[j][k] += w[k];
+        }
+        for (i = j + 1; i < FCN_M; i++) {
+            const double v_i = v[i - j - 1];
+            for (k = 0; k < FCN_K; k++) {
+                N_tilde[i][k] += v_i * w[k];
+            }
         }
     }
     return FCN_OK;
 }
 
 #if FCN_K > 2 || defined(FCN_PROCRUSTES_JACOBI)
+/* fcn_fmu.algorithm.polar_newton_schulz_kernel, operation for operation: E = I - X^T X from the
+   column dot products of its upper triangle (mirrored), ||E||_F^2 over (p, q >= p) in row
+   order with the off-diagonal squares doubled, then X += 0.5 X E row by row. */
+FCN_API int fcn_polar_newton_schulz(double M[FCN_K][FCN_K], double Q[FCN_K][FCN_K],
+                                    int max_updates)
+{
+    double E[FCN_K][FCN_K];
+    double r[FCN_K];
+    int i, p, q, update;
+
+    for (i = 0; i < FCN_K; i++) {
+        for (q = 0; q < FCN_K; q++) {
+            Q[i][q] = M[i][q];
+        }
+    }
+    for (update = 1; update <= max_updates; update++) {
+        double s = 0.0;
+        for (p = 0; p < FCN_K; p++) {
+            for (q = p; q < FCN_K; q++) {
+                double acc = 0.0, e;
+                for (i = 0; i < FCN_K; i++) {
+                    acc += Q[i][p] * Q[i][q];
+                }
+                if (p == q) {
+                    e = 1.0 - acc;
+                    s += e * e;
+                } else {
+                    double ee;
+                    e = -acc;
+                    ee = e * e;
+                    s += ee + ee;
+                }
+                E[p][q] = e;
+                E[q][p] = e;
+            }
+        }
+        if (update == 1 && !(s <= FCN_POLAR_START_TOL2)) {
+            return 0; /* not near orthogonal, or not finite */
+        }
+        for (i = 0; i < FCN_K; i++) {
+            for (q = 0; q < FCN_K; q++) {
+                double acc = 0.0;
+                for (p = 0; p < FCN_K; p++) {
+                    acc += Q[i][p] * E[p][q];
+                }
+                r[q] = acc;
+            }
+            for (q = 0; q < FCN_K; q++) {
+                Q[i][q] += 0.5 * r[q];
+            }
+        }
+        if (s <= FCN_POLAR_STOP_TOL2) {
+            return update;
+        }
+    }
+    return 0;
+}
+
 /* U V^T by a one-sided (Hestenes) Jacobi SVD: rotate pairs of columns of W = M V until they are
    orthogonal, then W = U Sigma. Columns of U whose singular value vanishes (M singular, where
    the nearest orthogonal matrix is not unique) are completed by Gram-Schmidt on unit vectors. */
@@ -378,7 +485,9 @@ static void fcn_polar_jacobi(double M[FCN_K][FCN_K], double Q[FCN_K][FCN_K])
 FCN_API void fcn_nearest_orthogonal(double M[FCN_K][FCN_K], double Q[FCN_K][FCN_K])
 {
 #if defined(FCN_PROCRUSTES_JACOBI) || FCN_K > 2
-    fcn_polar_jacobi(M, Q);
+    if (fcn_polar_newton_schulz(M, Q, FCN_POLAR_MAX_UPDATES) == 0) {
+        fcn_polar_jacobi(M, Q);
+    }
 #elif FCN_K == 1
     Q[0][0] = M[0][0] < 0.0 ? -1.0 : 1.0;
 #else
@@ -578,14 +687,21 @@ FCN_API FcnStatus fcn_cycle(const FcnParams *p, FcnMemory *mem, const double x_d
                             const double f[FCN_M], double f_ref, FcnOutput *out, int *cable)
 {
     double l[FCN_M];
+    double AT6[FCN_SPATIAL_N][FCN_M];
     double AT[FCN_N][FCN_M];
     double delta_l[FCN_M];
     double a2 = 0.0, b2 = 0.0;
     int i, k;
-    FcnStatus status = fcn_inverse_kinematics(p, x_des, l, AT, cable);
+    FcnStatus status;
+    *cable = fcn_locked_coordinate(x_des);
+    if (*cable != 0) {
+        return FCN_LOCKED_POSE;
+    }
+    status = fcn_inverse_kinematics(p, x_des, l, AT6, cable);
     if (status != FCN_OK) {
         return status;
     }
+    fcn_structure_matrix(AT6, AT);
     status = fcn_continuous_nullspace(AT, mem);
     if (status != FCN_OK) {
         return status;

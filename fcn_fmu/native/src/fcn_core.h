@@ -14,9 +14,13 @@
  * const double (*)[M] as incompatible pointer types, so const there would need casts at every
  * call. They are only read unless documented as outputs.
  *
- * Sizes are fixed at compile time: FCN_M cables (config.h, written by the packager from the
- * robot file; or -DFCN_M=... for a stand-alone build of this file), n = FCN_N = 6 degrees of
- * freedom, nullspace dimension FCN_K = m - n.
+ * Sizes are fixed at compile time: FCN_M cables and n = FCN_N degrees of freedom (config.h,
+ * written by the packager from the robot file; or -DFCN_M=... [-DFCN_N=3] for a stand-alone
+ * build of this file), nullspace dimension FCN_K = m - n. A spatial robot has n = 6; a planar
+ * one n = 3 (x, y and the rotation about z), embedded as spatial: the pose stays
+ * x = [x, y, z, a, b, c] with z = a = b = 0, the inverse kinematics give the spatial 6 x m A^T
+ * (Eq. 2), and its rows FCN_DOF_ROWS (0, 1, 5; the others are zero) are the robot's structure
+ * matrix, whose nullspace Algorithm 1 takes.
  */
 #ifndef FCN_CORE_H
 #define FCN_CORE_H
@@ -25,11 +29,29 @@
 #include "config.h"
 #endif
 
-#define FCN_N 6
+/* Coordinates of the spatial pose [x, y, z, a, b, c] and rows of the spatial A^T. */
+#define FCN_SPATIAL_N 6
+
+#ifndef FCN_N
+#define FCN_N FCN_SPATIAL_N
+#endif
+
+/* The robot's degrees of freedom: indices into the spatial pose and rows of the spatial A^T
+   (cdpr.Robot.dof_index), a comma-separated list of FCN_N increasing indices. */
+#ifndef FCN_DOF_ROWS
+#if FCN_N == 6
+#define FCN_DOF_ROWS 0, 1, 2, 3, 4, 5
+#elif FCN_N == 3
+#define FCN_DOF_ROWS 0, 1, 5 /* planar: x, y, rotation c about z */
+#else
+#error "FCN_N must be 6 (spatial) or 3 (planar), or FCN_DOF_ROWS must list the rows"
+#endif
+#endif
+
 #define FCN_K (FCN_M - FCN_N)
 
 #if FCN_K < 1
-#error "FCN needs a redundantly-constrained robot: FCN_M > 6 cables"
+#error "FCN needs a redundantly-constrained robot: FCN_M > FCN_N cables"
 #endif
 
 /* Kinematic models (cdpr/kinematics.py): straight cables from point anchors (Eq. 1), or cables
@@ -37,9 +59,26 @@
 #define FCN_KINEMATICS_POINT 0
 #define FCN_KINEMATICS_PULLEY 1
 
-/* Sweeps of the one-sided Jacobi SVD used by Algorithm 1 for m - n > 2. Cyclic Jacobi
-   converges quadratically, so a few sweeps reach double precision for matrices this small (and
-   N~^T N_old is close to orthogonal); 60 is a bound that keeps the loop bounded. */
+/* The polar factor of M = N~^T N_old for m - n > 2 (fcn_nearest_orthogonal): the Newton-Schulz
+   iteration X <- X + X (I - X^T X) / 2 of fcn_fmu.algorithm.polar_newton_schulz_kernel (whose
+   docstring derives these constants), starting only if ||I - M^T M||_F^2 <= FCN_POLAR_START_TOL2
+   and stopping after the update made from an E = I - X^T X with ||E||_F^2 <= FCN_POLAR_STOP_TOL2
+   (then the result is orthogonal to rounding); 6 updates suffice from the worst start allowed,
+   FCN_POLAR_MAX_UPDATES only bounds the loop. Otherwise the one-sided Jacobi SVD below. The
+   values must be the Python module's for the two to agree bit for bit. */
+#ifndef FCN_POLAR_START_TOL2
+#define FCN_POLAR_START_TOL2 0.25 /* (1/2)^2 */
+#endif
+#ifndef FCN_POLAR_STOP_TOL2
+#define FCN_POLAR_STOP_TOL2 1e-16 /* (1e-8)^2 */
+#endif
+#ifndef FCN_POLAR_MAX_UPDATES
+#define FCN_POLAR_MAX_UPDATES 8
+#endif
+
+/* Sweeps of the one-sided Jacobi SVD used by Algorithm 1 for m - n > 2 when M is not near
+   orthogonal. Cyclic Jacobi converges quadratically, so a few sweeps reach double precision for
+   matrices this small; 60 is a bound that keeps the loop bounded. */
 #ifndef FCN_JACOBI_MAX_SWEEPS
 #define FCN_JACOBI_MAX_SWEEPS 60
 #endif
@@ -115,26 +154,47 @@ typedef enum {
     FCN_ZERO_LENGTH,    /* point model: r + R b_i coincides with a_i (cable of zero length) */
     FCN_ON_SWIVEL_AXIS, /* pulley model: r + R b_i lies on the swivel axis of pulley i */
     FCN_INSIDE_PULLEY,  /* pulley model: r + R b_i lies inside pulley i */
-    FCN_RANK_DEFICIENT, /* A^T has rank < 6: no nullspace of dimension m - n */
-    FCN_NOT_FINITE      /* a result is NaN or inf (inputs too large) */
+    FCN_RANK_DEFICIENT, /* A^T has rank < n: no nullspace of dimension m - n */
+    FCN_NOT_FINITE,     /* a result is NaN or inf (inputs too large) */
+    FCN_LOCKED_POSE     /* a locked coordinate of the pose (planar: z, a, b) is not 0; *cable
+                           is its 1-based index in x_des */
 } FcnStatus;
 
 /* R = R_x(phi_0) R_y(phi_1) R_z(phi_2), Cardan angles in rad (cdpr/pose.py). */
 FCN_API void fcn_rotation_matrix(const double phi[3], double R[3][3]);
 
-/* Inverse kinematics at x = [r; phi]: cable lengths l (m) and structure matrix A^T (Eq. 2) of
-   the model in p->kinematics (Eq. 1 for point anchors; the pulley model of cdpr/kinematics.py,
-   whose l includes the wrapped arc r_p phi_i). */
+/* Inverse kinematics at the spatial pose x = [r; phi]: cable lengths l (m) and the spatial
+   structure matrix A^T (Eq. 2, 6 x m) of the model in p->kinematics (Eq. 1 for point anchors;
+   the pulley model of cdpr/kinematics.py, whose l includes the wrapped arc r_p phi_i). */
 FCN_API FcnStatus fcn_inverse_kinematics(const FcnParams *p, const double x[6], double l[FCN_M],
-                                 double AT[FCN_N][FCN_M], int *cable);
+                                 double AT[FCN_SPATIAL_N][FCN_M], int *cable);
+
+/* The robot's structure matrix (FCN_N x m): the rows FCN_DOF_ROWS of the spatial A^T (a copy;
+   for a spatial robot A^T itself). */
+FCN_API void fcn_structure_matrix(double AT6[FCN_SPATIAL_N][FCN_M], double AT[FCN_N][FCN_M]);
+
+/* 0 if the spatial pose x is one of the robot's (its coordinates outside FCN_DOF_ROWS are 0),
+   else the 1-based index of the first locked coordinate that is not 0 (or is NaN). */
+FCN_API int fcn_locked_coordinate(const double x[6]);
 
 /* Algorithm 1, line 1: the last m - n columns of Q in the complete Householder QR A = QR of
-   A = (A^T)^T, with LAPACK's dgeqr2/dorg2r conventions (the basis scipy's dgeqrf/dorgqr give). */
+   A = (A^T)^T (A^T: the robot's n x m structure matrix), with LAPACK's dgeqr2/dorg2r
+   conventions (the basis scipy's dgeqrf/dorgqr give). */
 FCN_API FcnStatus fcn_nullspace(double AT[FCN_N][FCN_M], double N_tilde[FCN_M][FCN_K]);
 
 /* The orthogonal matrix nearest to M in the Frobenius norm, U V^T for M = U Sigma V^T:
-   closed form for m - n = 1 and 2, a one-sided Jacobi SVD otherwise. */
+   closed form for m - n = 1 and 2; otherwise (and for any m - n with FCN_PROCRUSTES_JACOBI, the
+   general path) the Newton-Schulz iteration if M is near orthogonal, else a one-sided Jacobi
+   SVD. */
 FCN_API void fcn_nearest_orthogonal(double M[FCN_K][FCN_K], double Q[FCN_K][FCN_K]);
+
+#if FCN_K > 2 || defined(FCN_PROCRUSTES_JACOBI)
+/* Q = U V^T by the Newton-Schulz iteration (constants above): the number of updates made, or 0
+   (Q then meaningless) if ||I - M^T M||_F > 1/2 or the stop rule did not hold within
+   max_updates updates. */
+FCN_API int fcn_polar_newton_schulz(double M[FCN_K][FCN_K], double Q[FCN_K][FCN_K],
+                                    int max_updates);
+#endif
 
 /* Algorithm 1: N = N~ U V^T with U Sigma V^T = SVD(N~^T N_old), N_old = mem->N (just N~ in the
    first cycle); stores N in mem->N. */
@@ -159,8 +219,9 @@ FCN_API double fcn_mean_force(const double f[FCN_M]);
 /* Forget N_old and the PID state (start of a run). */
 FCN_API void fcn_memory_reset(FcnMemory *mem);
 
-/* One controller cycle: IK, Algorithm 1, Algorithm 2, PID, Eq. 19. On failure mem may be
-   partly updated and out is not written completely. */
+/* One controller cycle: IK, Algorithm 1, Algorithm 2, PID, Eq. 19, at the spatial pose x_des
+   (a pose with a locked coordinate other than 0 is refused: FCN_LOCKED_POSE). On failure mem
+   may be partly updated and out is not written completely. */
 FCN_API FcnStatus fcn_cycle(const FcnParams *p, FcnMemory *mem, const double x_des[6],
                     const double f[FCN_M], double f_ref, FcnOutput *out, int *cable);
 

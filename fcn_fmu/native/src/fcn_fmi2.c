@@ -11,10 +11,19 @@
  *   - the controller is discrete with the fixed sample time `sample_time`; fmi2DoStep(t, h)
  *     with h = n sample times runs n cycles on the inputs set at t (outputs: the last cycle's);
  *     any other h is refused;
+ *   - the FMI 2.0 co-simulation state machine (instantiated, initialization mode, step
+ *     complete, terminated, and the error state): a call out of its state (FMI 2.0, table of
+ *     section 4.2.4) is an fmi2Error naming the call and the state, or the variable;
+ *   - in Initialization Mode the outputs are those of the parameters and inputs set so far
+ *     (computed by fmi2GetReal when something changed): l_cmd = the IK lengths of x_des, p and
+ *     f_mean of f, alpha and beta 0 (ModelStructure/InitialUnknowns lists what each depends on);
  *   - every failure returns fmi2Error with a message through the logger (always, whether or not
  *     debug logging is on) and puts the instance into an error state: every later call except
- *     getters, FMU state functions, fmi2Reset and fmi2FreeInstance is refused until fmi2Reset or
- *     fmi2SetFMUstate to a state saved before the error. The Integer `_error_code` reads 1 then;
+ *     getters, FMU state functions, fmi2Terminate, fmi2Reset and fmi2FreeInstance is refused
+ *     with one log line naming the first error, until fmi2Reset or fmi2SetFMUstate to a state
+ *     saved before the error. The Integer `_error_code` reads 1 then. There is no fatal state:
+ *     instances share nothing and nothing is allocated after fmi2Instantiate, so no failure
+ *     can spoil another instance;
  *   - a non-finite Real is refused where it enters (fmi2SetReal), naming the variable;
  *   - `robot_file` must stay empty: the robot is given by the parameters a[i,j], b[i,j],
  *     pulley_radius[i] and swivel_axis[i,j], whose start values are the robot file's the FMU
@@ -29,6 +38,8 @@
  * before compiling; the standard fmi2Functions.h then prefixes every function.
  */
 #include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -53,7 +64,11 @@
 /* Relative tolerance of "h is a whole multiple of sample_time" (fmu_common's check_sample_time). */
 #define FCN_STEP_REL_TOL 1e-9
 
-#define FCN_STATE_MAGIC "FCNSTAT1"
+/* Length of the first error's message kept for the error state's refusals (longer ones are
+   cut there; the full message was logged when the error happened). */
+#define FCN_ERROR_SIZE 512
+
+#define FCN_STATE_MAGIC "FCNSTAT2"
 #define FCN_STATE_MAGIC_SIZE 8
 #define FCN_STATE_GUID_SIZE 64
 
@@ -67,6 +82,10 @@ typedef enum {
 #define FCN_ANY_MODE \
     (FCN_MODE_INSTANTIATED | FCN_MODE_INITIALIZATION | FCN_MODE_STEP | FCN_MODE_TERMINATED)
 
+/* fmi2Get{Real,Integer,Boolean,String} (FMI 2.0, Table of 4.2.4: not before
+   fmi2EnterInitializationMode) */
+#define FCN_GET_MODES (FCN_MODE_INITIALIZATION | FCN_MODE_STEP | FCN_MODE_TERMINATED)
+
 /* Everything an FMU state restores: all variable values and the controller's memory. */
 typedef struct {
     double real[FCN_NUM_VARIABLES]; /* Real variables by value reference (others unused) */
@@ -77,6 +96,9 @@ typedef struct {
     double time;
     int mode;  /* FcnMode */
     int error; /* the error state: 1 after an fmi2Error until reset or a state restore */
+    int outputs_stale; /* Initialization Mode: an input or parameter changed since the outputs
+                          were computed (fmi2GetReal recomputes them) */
+    char first_error[FCN_ERROR_SIZE]; /* the message of the fmi2Error that began the error state */
 } FcnSnapshot;
 
 typedef struct {
@@ -99,11 +121,31 @@ typedef struct {
         }                                                                                    \
     } while (0)
 
-#define FCN_FAIL(inst, ...)                                   \
-    do {                                                      \
-        FCN_LOG(inst, fmi2Error, "logStatusError", __VA_ARGS__); \
-        (inst)->now.error = 1;                                \
-    } while (0)
+#if defined(__GNUC__)
+#define FCN_PRINTF_LIKE(f, a) __attribute__((format(printf, f, a)))
+#else
+#define FCN_PRINTF_LIKE(f, a)
+#endif
+
+/* An fmi2Error: log the message and enter the error state; the first error's message is kept
+   (in the FMU state, so a restored state brings its own) for the refusals that follow. */
+static void fcn_fail(FcnInstance *inst, const char *format, ...) FCN_PRINTF_LIKE(2, 3);
+
+#define FCN_FAIL(inst, ...) fcn_fail((inst), __VA_ARGS__)
+
+static void fcn_fail(FcnInstance *inst, const char *format, ...)
+{
+    char message[FCN_ERROR_SIZE];
+    va_list args;
+    va_start(args, format);
+    vsnprintf(message, sizeof(message), format, args);
+    va_end(args);
+    FCN_LOG(inst, fmi2Error, "logStatusError", "%s", message);
+    if (!inst->now.error) {
+        memcpy(inst->now.first_error, message, sizeof(message));
+        inst->now.error = 1;
+    }
+}
 
 static const char *fcn_mode_name(int mode)
 {
@@ -113,7 +155,7 @@ static const char *fcn_mode_name(int mode)
     case FCN_MODE_INITIALIZATION:
         return "initialization mode";
     case FCN_MODE_STEP:
-        return "step mode";
+        return "step mode (stepComplete)";
     default:
         return "terminated";
     }
@@ -128,9 +170,10 @@ static FcnInstance *fcn_enter(fmi2Component c, const char *f, int modes, int in_
     }
     if (inst->now.error && !in_error_state) {
         FCN_LOG(inst, fmi2Error, "logStatusError",
-                "%s refused: the instance is in the error state after an earlier fmi2Error (see "
-                "its message); call fmi2Reset, fmi2SetFMUstate or fmi2FreeInstance",
-                f);
+                "%s refused: the instance is in the error state since an earlier fmi2Error: %s "
+                "(only getters, fmi2Terminate, fmi2Reset, fmi2SetFMUstate and fmi2FreeInstance "
+                "are served)",
+                f, inst->now.first_error);
         return NULL;
     }
     if (!(inst->now.mode & modes)) {
@@ -151,6 +194,14 @@ static void fcn_reset_values(FcnSnapshot *s)
     s->kinematics = FCN_START_KINEMATICS;
     fcn_memory_reset(&s->memory);
     s->mode = FCN_MODE_INSTANTIATED;
+}
+
+/* The modes a getter is served in: FCN_GET_MODES, and any in the error state (a master reads
+   values to diagnose the failure). */
+static int fcn_get_modes(fmi2Component c)
+{
+    const FcnInstance *inst = (const FcnInstance *)c;
+    return inst != NULL && inst->now.error ? FCN_ANY_MODE : FCN_GET_MODES;
 }
 
 /* ---------------------------------------------------------------------------------------------
@@ -291,6 +342,7 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c)
         return fmi2Error;
     }
     inst->now.mode = FCN_MODE_INITIALIZATION;
+    inst->now.outputs_stale = 1;
     return fmi2OK;
 }
 
@@ -319,11 +371,21 @@ static void fcn_log_status(FcnInstance *inst, const char *where, FcnStatus statu
         break;
     case FCN_RANK_DEFICIENT:
         FCN_FAIL(inst,
-                 "%s: the structure matrix A^T has rank < 6 at x_des = [%g, %g, %g, %g, %g, %g], "
+                 "%s: the structure matrix A^T has rank < %d at x_des = [%g, %g, %g, %g, %g, %g], "
                  "so it has no nullspace of dimension m - n = %d: the robot (a[i,j], b[i,j]) is "
                  "singular there",
-                 where, x[0], x[1], x[2], x[3], x[4], x[5], FCN_K);
+                 where, FCN_N, x[0], x[1], x[2], x[3], x[4], x[5], FCN_K);
         break;
+    case FCN_LOCKED_POSE: {
+        static const char *const coordinate[FCN_SPATIAL_N] = {"x", "y", "z", "a", "b", "c"};
+        const int i = cable >= 1 && cable <= FCN_SPATIAL_N ? cable : 1;
+        FCN_FAIL(inst,
+                 "%s: input x_des[%d] (%s) = %g must be 0: robot %s moves in n = %d of the 6 "
+                 "pose coordinates (a planar robot: x, y and the rotation c about z, "
+                 "x_des[1], x_des[2], x_des[6]); the others are locked at 0",
+                 where, i, coordinate[i - 1], x[i - 1], FCN_ROBOT_NAME, FCN_N);
+        break;
+    }
     case FCN_NOT_FINITE:
         FCN_FAIL(inst,
                  "%s: the controller cycle gave a NaN or inf at x_des = [%g, %g, %g, %g, %g, %g] "
@@ -337,11 +399,10 @@ static void fcn_log_status(FcnInstance *inst, const char *where, FcnStatus statu
 }
 
 /* Check the parameters and build the controller's FcnParams; 0 (and the error logged) if bad. */
-static int fcn_build_params(FcnInstance *inst)
+static int fcn_build_params(FcnInstance *inst, const char *where)
 {
     const double *r = inst->now.real;
     FcnParams *p = &inst->now.params;
-    const char *where = "fmi2ExitInitializationMode";
     int i, j;
     memset(p, 0, sizeof(*p));
     p->T = r[VR_SAMPLE_TIME];
@@ -386,6 +447,16 @@ static int fcn_build_params(FcnInstance *inst)
             p->swivel_axis[i][j] = r[VR_SWIVEL_AXIS + 3 * i + j];
             norm += p->swivel_axis[i][j] * p->swivel_axis[i][j];
         }
+#if FCN_N == 3
+        /* planar (FCN_DOF_ROWS 0, 1, 5): the anchors lie in the plane of motion z = 0, so the
+           rows z, a, b of the spatial A^T are zero and rows x, y, c are the structure matrix */
+        if (!(p->a[i][2] == 0.0 && p->b[i][2] == 0.0)) {
+            FCN_FAIL(inst, "%s: parameters a[%d,3] and b[%d,3] must be 0 m for the planar robot "
+                     "%s (anchors in the plane of motion z = 0), got %g and %g",
+                     where, i + 1, i + 1, FCN_ROBOT_NAME, p->a[i][2], p->b[i][2]);
+            return 0;
+        }
+#endif
         p->pulley_radius[i] = r[VR_PULLEY_RADIUS + i];
         if (!(p->pulley_radius[i] >= 0.0)) {
             FCN_FAIL(inst, "%s: parameter pulley_radius[%d] must be >= 0 m, got %g", where, i + 1,
@@ -409,41 +480,81 @@ static int fcn_build_params(FcnInstance *inst)
     return 1;
 }
 
+/* The outputs before the first cycle, from the parameters and inputs as they are now (the
+   InitialUnknowns of interface.py's initial_dependencies), as FcnController.fmu gives them:
+   l_cmd = the IK lengths of x_des (the PID is at rest: beta = 0, Delta l = 0), p (Eq. 12) and
+   f_mean (Eq. 20) of the measured f; alpha, beta and their norms 0 (no cycle has run). Checks
+   the parameters (fcn_build_params) and the pose, and computes the nullspace basis once, so that
+   a singular robot fails here, not at step 1. 0 (and the error logged) on failure. */
+static int fcn_initial_outputs(FcnInstance *inst, const char *where)
+{
+    double *r = inst->now.real;
+    double l[FCN_M];
+    double AT6[FCN_SPATIAL_N][FCN_M];
+    double AT[FCN_N][FCN_M];
+    double N_tilde[FCN_M][FCN_K];
+    double alpha[FCN_K];
+    double p;
+    int i, k, cable = 0;
+    FcnStatus status;
+    if (!fcn_build_params(inst, where)) {
+        return 0;
+    }
+    cable = fcn_locked_coordinate(&r[VR_X_DES]);
+    status = cable != 0 ? FCN_LOCKED_POSE
+                        : fcn_inverse_kinematics(&inst->now.params, &r[VR_X_DES], l, AT6, &cable);
+    if (status == FCN_OK) {
+        fcn_structure_matrix(AT6, AT);
+        status = fcn_nullspace(AT, N_tilde);
+    }
+    if (status != FCN_OK) {
+        fcn_log_status(inst, where, status, cable);
+        return 0;
+    }
+    /* Eq. 12 as the cycle computes it (alpha of this call is not an output before a cycle) */
+    p = fcn_force_correction(&r[VR_F], N_tilde, r[VR_F_REF], inst->now.params.f_min,
+                             inst->now.params.f_max, inst->now.params.p_scale, alpha);
+    if (!fcn_all_finite(l, FCN_M) || !isfinite(p)) {
+        fcn_log_status(inst, where, FCN_NOT_FINITE, 0);
+        return 0;
+    }
+    for (i = 0; i < FCN_M; i++) {
+        r[VR_L_CMD + i] = l[i];
+    }
+    for (k = 0; k < FCN_K; k++) {
+        r[VR_ALPHA + k] = 0.0;
+        r[VR_BETA + k] = 0.0;
+    }
+    r[VR_P] = p;
+    r[VR_F_MEAN] = fcn_mean_force(&r[VR_F]);
+    r[VR_ALPHA_NORM] = 0.0;
+    r[VR_BETA_NORM] = 0.0;
+    inst->now.outputs_stale = 0;
+    return 1;
+}
+
 fmi2Status fmi2ExitInitializationMode(fmi2Component c)
 {
     FcnInstance *inst = fcn_enter(c, "fmi2ExitInitializationMode", FCN_MODE_INITIALIZATION, 0);
-    double l[FCN_M];
-    double AT[FCN_N][FCN_M];
-    double N_tilde[FCN_M][FCN_K];
-    int i, cable = 0;
-    FcnStatus status;
     if (inst == NULL) {
         return fmi2Error;
     }
-    if (!fcn_build_params(inst)) {
+    /* always recomputed: the parameters are final now, and the step's FcnParams come from here */
+    if (!fcn_initial_outputs(inst, "fmi2ExitInitializationMode")) {
         return fmi2Error;
     }
     fcn_memory_reset(&inst->now.memory);
-    /* the outputs at the start time: the IK lengths of x_des (as FcnController.fmu) */
-    status = fcn_inverse_kinematics(&inst->now.params, &inst->now.real[VR_X_DES], l, AT, &cable);
-    if (status == FCN_OK) {
-        status = fcn_nullspace(AT, N_tilde); /* a singular robot fails here, not at step 1 */
-    }
-    if (status != FCN_OK) {
-        fcn_log_status(inst, "fmi2ExitInitializationMode", status, cable);
-        return fmi2Error;
-    }
-    for (i = 0; i < FCN_M; i++) {
-        inst->now.real[VR_L_CMD + i] = l[i];
-    }
-    inst->now.real[VR_F_MEAN] = fcn_mean_force(&inst->now.real[VR_F]);
     inst->now.mode = FCN_MODE_STEP;
     return fmi2OK;
 }
 
 fmi2Status fmi2Terminate(fmi2Component c)
 {
-    FcnInstance *inst = fcn_enter(c, "fmi2Terminate", FCN_MODE_STEP | FCN_MODE_TERMINATED, 1);
+    FcnInstance *inst = (FcnInstance *)c;
+    /* after an error, from any mode (FMI 2.0: a master terminates an instance that failed);
+       the error state stays until fmi2Reset */
+    const int modes = inst != NULL && inst->now.error ? FCN_ANY_MODE : FCN_MODE_STEP;
+    inst = fcn_enter(c, "fmi2Terminate", modes, 1);
     if (inst == NULL) {
         return fmi2Error;
     }
@@ -531,7 +642,7 @@ static int fcn_check_settable(FcnInstance *inst, const char *f, fmi2ValueReferen
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                        fmi2Real value[])
 {
-    FcnInstance *inst = fcn_enter(c, "fmi2GetReal", FCN_ANY_MODE, 1);
+    FcnInstance *inst = fcn_enter(c, "fmi2GetReal", fcn_get_modes(c), 1);
     size_t i;
     if (inst == NULL) {
         return fmi2Error;
@@ -541,6 +652,21 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
         if (!fcn_check_vr(inst, "fmi2GetReal", vr[i], FCN_TYPE_REAL)) {
             return fmi2Error;
         }
+    }
+    /* Initialization Mode: outputs from what was set so far (computed when first asked for
+       after a change). Not in the error state: its values are the diagnostics of the failure. */
+    if (inst->now.mode == FCN_MODE_INITIALIZATION && inst->now.outputs_stale &&
+        !inst->now.error) {
+        for (i = 0; i < nvr; i++) {
+            if (FCN_VARIABLES[vr[i]].causality == FCN_CAUSALITY_OUTPUT) {
+                if (!fcn_initial_outputs(inst, "fmi2GetReal (Initialization Mode)")) {
+                    return fmi2Error;
+                }
+                break;
+            }
+        }
+    }
+    for (i = 0; i < nvr; i++) {
         value[i] = inst->now.real[vr[i]];
     }
     return fmi2OK;
@@ -549,7 +675,7 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
 fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           fmi2Integer value[])
 {
-    FcnInstance *inst = fcn_enter(c, "fmi2GetInteger", FCN_ANY_MODE, 1);
+    FcnInstance *inst = fcn_enter(c, "fmi2GetInteger", fcn_get_modes(c), 1);
     size_t i;
     if (inst == NULL) {
         return fmi2Error;
@@ -567,7 +693,7 @@ fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
 fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           fmi2Boolean value[])
 {
-    FcnInstance *inst = fcn_enter(c, "fmi2GetBoolean", FCN_ANY_MODE, 1);
+    FcnInstance *inst = fcn_enter(c, "fmi2GetBoolean", fcn_get_modes(c), 1);
     size_t i;
     if (inst == NULL) {
         return fmi2Error;
@@ -585,7 +711,7 @@ fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
 fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                          fmi2String value[])
 {
-    FcnInstance *inst = fcn_enter(c, "fmi2GetString", FCN_ANY_MODE, 1);
+    FcnInstance *inst = fcn_enter(c, "fmi2GetString", fcn_get_modes(c), 1);
     size_t i;
     if (inst == NULL) {
         return fmi2Error;
@@ -629,6 +755,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     for (i = 0; i < nvr; i++) {
         inst->now.real[vr[i]] = value[i];
     }
+    inst->now.outputs_stale = 1;
     return fmi2OK;
 }
 
@@ -669,6 +796,7 @@ fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
     for (i = 0; i < nvr; i++) {
         inst->now.enable_fcn = value[i] ? 1 : 0; /* the only Boolean */
     }
+    inst->now.outputs_stale = 1;
     return fmi2OK;
 }
 
@@ -711,6 +839,7 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
         }
     }
     inst->now.kinematics = kinematics;
+    inst->now.outputs_stale = 1;
     return fmi2OK;
 }
 
@@ -869,7 +998,9 @@ static int fcn_snapshot_valid(const FcnSnapshot *s)
     int vr;
     if (!(s->mode == FCN_MODE_INSTANTIATED || s->mode == FCN_MODE_INITIALIZATION ||
           s->mode == FCN_MODE_STEP || s->mode == FCN_MODE_TERMINATED) ||
-        !fcn_flag(s->error) || !fcn_flag(s->enable_fcn) || !fcn_flag(s->memory.has_N) ||
+        !fcn_flag(s->error) || !fcn_flag(s->outputs_stale) ||
+        memchr(s->first_error, '\0', sizeof(s->first_error)) == NULL ||
+        !fcn_flag(s->enable_fcn) || !fcn_flag(s->memory.has_N) ||
         !fcn_flag(s->memory.has_previous) ||
         !(s->kinematics == FCN_KINEMATICS_POINT || s->kinematics == FCN_KINEMATICS_PULLEY) ||
         !isfinite(s->time)) {
@@ -932,7 +1063,7 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
                                         size_t nKnown, const fmi2Real dvKnown[],
                                         fmi2Real dvUnknown[])
 {
-    FcnInstance *inst = fcn_enter(c, "fmi2GetDirectionalDerivative", FCN_ANY_MODE, 1);
+    FcnInstance *inst = fcn_enter(c, "fmi2GetDirectionalDerivative", FCN_ANY_MODE, 0);
     (void)vUnknown_ref;
     (void)nUnknown;
     (void)vKnown_ref;
@@ -968,7 +1099,7 @@ fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference
 fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
                                         size_t nvr, const fmi2Integer order[], fmi2Real value[])
 {
-    FcnInstance *inst = fcn_enter(c, "fmi2GetRealOutputDerivatives", FCN_ANY_MODE, 1);
+    FcnInstance *inst = fcn_enter(c, "fmi2GetRealOutputDerivatives", FCN_ANY_MODE, 0);
     (void)vr;
     (void)nvr;
     (void)order;
@@ -1047,7 +1178,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
 
 fmi2Status fmi2CancelStep(fmi2Component c)
 {
-    FcnInstance *inst = fcn_enter(c, "fmi2CancelStep", FCN_ANY_MODE, 1);
+    FcnInstance *inst = fcn_enter(c, "fmi2CancelStep", FCN_ANY_MODE, 0);
     if (inst != NULL) {
         FCN_FAIL(inst, "fmi2CancelStep: fmi2DoStep never returns fmi2Pending: nothing to cancel");
     }

@@ -4,7 +4,7 @@
  * It includes the FMU's only compilation unit (fcn_fmi2.c), so it calls the FMI functions and
  * also reaches the controller cycle fcn_cycle directly. Build it against an FMU's sources/:
  *
- *   cc -std=c99 -O2 -D_POSIX_C_SOURCE=200809L -I<sources> -I<fmi2 headers> fcn_driver.c -lm
+ *   cc -std=c99 -O3 -D_POSIX_C_SOURCE=200809L -I<sources> -I<fmi2 headers> fcn_driver.c -lm
  *
  * Usage:
  *   fcn_driver exercise STEPS   instantiate, STEPS steps along a motion, FMU state get/set/
@@ -63,20 +63,33 @@ static const fmi2CallbackFunctions callbacks = {driver_logger, calloc, free, NUL
         }                                                          \
     } while (0)
 
-/* x_des(t): a 3-D motion with rotations inside the workspace; f(t): forces around f_ref that
-   leave [f_min, f_max] in the second half of every second (p > 1 there, p = 1 otherwise). */
+/* the build's f_ref start value (the robot file's), N */
+#define F_REF inst_start(VR_F_REF)
+
+/* x_des(t): a 3-D motion with rotations inside the workspace (a planar robot's: its locked
+   coordinates z, a, b held at 0); f(t): forces around f_ref that leave [f_min, f_max] in the
+   second half of every second (p > 1 there, p = 1 otherwise). */
 static void motion(double t, double x[6], double f[FCN_M])
 {
-    int i;
+    int i, r = 0;
     x[0] = 0.05 * sin(2.0 * 3.141592653589793 * 0.5 * t);
     x[1] = 0.03 * sin(2.0 * 3.141592653589793 * 0.3 * t);
     x[2] = 0.02 * cos(2.0 * 3.141592653589793 * 0.2 * t);
     x[3] = 0.05 * sin(t);
     x[4] = 0.03 * cos(0.7 * t);
     x[5] = 0.1 * sin(0.4 * t);
+    for (i = 0; i < FCN_SPATIAL_N; i++) {
+        if (r < FCN_N && fcn_dof_rows[r] == i) {
+            r++;
+        } else {
+            x[i] = 0.0;
+        }
+    }
+    /* the swing in units of the force range / 15 (1 N on the IPAnema Mini's 10 .. 25 N) */
+    const double unit = (inst_start(VR_F_MAX) - inst_start(VR_F_MIN)) / 15.0;
     for (i = 0; i < FCN_M; i++) {
-        const double swing = fmod(t, 1.0) < 0.5 ? 3.0 : 12.0;
-        f[i] = 17.5 + swing * sin(3.0 * t + 0.7 * i);
+        const double swing = (fmod(t, 1.0) < 0.5 ? 3.0 : 12.0) * unit;
+        f[i] = F_REF + swing * sin(3.0 * t + 0.7 * i);
     }
 }
 
@@ -128,7 +141,7 @@ static fmi2Status set_inputs(fmi2Component c, double t)
 {
     double in[N_IN];
     motion(t, in, in + 6);
-    in[N_IN - 1] = 17.5;
+    in[N_IN - 1] = F_REF;
     return fmi2SetReal(c, input_vr, N_IN, in);
 }
 
@@ -170,8 +183,17 @@ static void exercise(long steps)
 
     /* the normal run */
     c = start("run");
+    /* Initialization Mode: outputs from the start values, then from the inputs set */
+    CHECK(fmi2GetReal(c, output_vr, N_OUT, again) == fmi2OK && again[0] > 0.0,
+          "outputs in Initialization Mode");
     CHECK(set_inputs(c, 0.0) == fmi2OK, "inputs at t = 0");
+    CHECK(fmi2GetReal(c, output_vr, N_OUT, out) == fmi2OK &&
+              memcmp(out, again, sizeof(out)) != 0,
+          "outputs follow the inputs in Initialization Mode");
     CHECK(fmi2ExitInitializationMode(c) == fmi2OK, "fmi2ExitInitializationMode");
+    CHECK(fmi2GetReal(c, output_vr, N_OUT, again) == fmi2OK &&
+              memcmp(out, again, sizeof(out)) == 0,
+          "exit keeps the Initialization Mode outputs");
     for (k = 0; k < steps && ok; k++) {
         ok = step(c, k * 1e-3, out);
     }
@@ -211,10 +233,10 @@ static void exercise(long steps)
     }
     /* reset: the error state and the controller memory go */
     CHECK(fmi2Reset(c) == fmi2OK, "fmi2Reset");
-    vr = VR_ERROR_CODE;
-    CHECK(fmi2GetInteger(c, &vr, 1, &code) == fmi2OK && code == 0, "error code 0 after reset");
     CHECK(fmi2SetupExperiment(c, fmi2False, 0.0, 0.0, fmi2False, 0.0) == fmi2OK, "setup again");
     CHECK(fmi2EnterInitializationMode(c) == fmi2OK, "init again");
+    vr = VR_ERROR_CODE; /* a getter: not before fmi2EnterInitializationMode (FMI 2.0) */
+    CHECK(fmi2GetInteger(c, &vr, 1, &code) == fmi2OK && code == 0, "error code 0 after reset");
     CHECK(fmi2ExitInitializationMode(c) == fmi2OK, "exit init again");
     CHECK(step(c, 0.0, out), "step after reset");
     CHECK(fmi2Terminate(c) == fmi2OK, "fmi2Terminate");
@@ -246,8 +268,8 @@ static void exercise(long steps)
 
     c = start("f_limits");
     vr = VR_F_MIN;
-    value = 30.0;
-    CHECK(fmi2SetReal(c, &vr, 1, &value) == fmi2OK, "set f_min = 30 > f_max");
+    value = inst_start(VR_F_MAX) + 5.0; /* 30 N on the IPAnema Mini */
+    CHECK(fmi2SetReal(c, &vr, 1, &value) == fmi2OK, "set f_min > f_max");
     EXPECT_ERROR(fmi2ExitInitializationMode(c), "f_min >= f_max");
     fmi2FreeInstance(c);
 
@@ -341,10 +363,12 @@ static void exercise(long steps)
     {
         double in[N_IN];
         motion(0.0, in, in + 6);
-        in[N_IN - 1] = 17.5;
-        /* r + R b_5 put onto the swivel axis of pulley 5 (vertical, through a_5) */
-        in[0] = inst_start(VR_A + 12) - inst_start(VR_B + 12);
-        in[1] = inst_start(VR_A + 13) - inst_start(VR_B + 13);
+        in[N_IN - 1] = F_REF;
+        /* r + R b_i put onto the swivel axis of pulley i (the IPAnema Mini's pulley 5:
+           vertical, through a_5); a planar robot's point anchor 1: onto a_1 (zero length) */
+        const int i = FCN_N == 6 && FCN_M >= 5 ? 4 : 0;
+        in[0] = inst_start(VR_A + 3 * i) - inst_start(VR_B + 3 * i);
+        in[1] = inst_start(VR_A + 3 * i + 1) - inst_start(VR_B + 3 * i + 1);
         in[2] = 0.0;
         in[3] = in[4] = in[5] = 0.0;
         CHECK(fmi2SetReal(c, input_vr, N_IN, in) == fmi2OK, "pose on an axis");
@@ -390,13 +414,13 @@ static void timing(long cycles)
     fcn_memory_reset(&memory);
     for (k = 0; k < 1000; k++) { /* warm-up */
         motion(k * 1e-3, x, f);
-        fcn_cycle(&inst->now.params, &memory, x, f, 17.5, &out, &cable);
+        fcn_cycle(&inst->now.params, &memory, x, f, F_REF, &out, &cable);
     }
     for (k = 0; k < cycles; k++) {
         double t0;
         motion(k * 1e-3, x, f);
         t0 = now_us();
-        if (fcn_cycle(&inst->now.params, &memory, x, f, 17.5, &out, &cable) != FCN_OK) {
+        if (fcn_cycle(&inst->now.params, &memory, x, f, F_REF, &out, &cable) != FCN_OK) {
             CHECK(0, "fcn_cycle in the timing loop");
             break;
         }

@@ -27,6 +27,7 @@ if TYPE_CHECKING:
 from .spec import (
     SETTINGS_KEYS,
     Point,
+    SpecError,
     SweepSpec,
     check_overrides,
     estimated_steps,
@@ -73,7 +74,31 @@ def _scalar(value: Any) -> Any:
     return value
 
 
-def run_point(experiment: str, parameters: Mapping[str, Any], fmu_dir: str) -> dict[str, Any]:
+# robot file -> (mtime_ns, size, Robot): one Robot per file version and worker process
+_ROBOTS: dict[str, tuple[int, int, Any]] = {}
+
+
+def _robot(robot_file: str | None) -> Any:
+    """The :class:`cdpr.Robot` of ``robot_file`` (None: the IPAnema Mini's None), read once per
+    process and file version."""
+    if robot_file is None:
+        return None
+    from cdpr import Robot
+
+    st = os.stat(robot_file)
+    cached = _ROBOTS.get(robot_file)
+    if cached is None or cached[:2] != (st.st_mtime_ns, st.st_size):
+        cached = (st.st_mtime_ns, st.st_size, Robot.from_file(robot_file))
+        _ROBOTS[robot_file] = cached
+    return cached[2]
+
+
+def run_point(
+    experiment: str,
+    parameters: Mapping[str, Any],
+    fmu_dir: str,
+    robot_file: str | None = None,
+) -> dict[str, Any]:
     """Run one point (a Dask task): never raises, a failure is returned with its error.
 
     ``parameters``: the point's expanded keys; those with a dot are FMU parameter overrides,
@@ -84,7 +109,9 @@ def run_point(experiment: str, parameters: Mapping[str, Any], fmu_dir: str) -> d
     only the keywords it takes (a moving point ignores ``n_poses``, the static one ``t_after``).
     Returns ``{"status": "ok"|"failed", "error", "summary", "wall_s", "worker", "instantiated"}``;
     ``instantiated``: the FMU instances the point had to create (0 when it reused the worker's,
-    :func:`worker_pool`).
+    :func:`worker_pool`). ``robot_file``: the robot the point runs (None: the IPAnema Mini);
+    the FMUs in ``fmu_dir`` are built for it, and every metric is judged by its limits and
+    f_ref (:class:`~sims.experiments.scenarios.Settings`).
     """
     from sims.experiments import scenarios
     from sims.experiments.scenarios import Settings
@@ -97,6 +124,8 @@ def run_point(experiment: str, parameters: Mapping[str, Any], fmu_dir: str) -> d
         kwargs = {k: v for k, v in parameters.items() if "." not in k and k not in SETTINGS_KEYS}
         overrides = {k: v for k, v in parameters.items() if "." in k}
         extra = {k: SETTINGS_KEYS[k](v) for k, v in parameters.items() if k in SETTINGS_KEYS}
+        if robot_file is not None:
+            extra["robot"] = _robot(robot_file)
         settings = Settings(
             fmu_dir=Path(fmu_dir), parameters=overrides, progress=False, pool=pool, **extra
         )
@@ -159,13 +188,34 @@ def prepare_worker(fmu_dir: str, warm: Sequence[str] = ()) -> dict[str, Any]:
     return out
 
 
-def _systems_of(spec: SweepSpec, points: Sequence[Point]) -> list[str]:
-    """The .ssd files the points run (to warm the workers with)."""
+def _systems_of(spec: SweepSpec, points: Sequence[Point], fmu_dir: Path | None = None) -> list[str]:
+    """The .ssd files the points run (to warm the workers with): on another robot than the
+    Mini its FCN/IK loop (:func:`sims.experiments.scenarios.robot_system`, m-sized)."""
     from sims.cosim.loops import FCN_LOOP_SSD, MPC_LOOP_SSD
 
+    robot = _robot(spec.robot_file)
+    if robot is not None and fmu_dir is not None:
+        from sims.experiments.scenarios import robot_system
+
+        return [str(robot_system(robot, fmu_dir))]
     mpc = {p.parameters.get("controller") == "mpc" for p in points}
     ssds = {MPC_LOOP_SSD if m else FCN_LOOP_SSD for m in mpc}
     return sorted(str(s) for s in ssds)
+
+
+def _robot_keys(robot: Any) -> dict[str, Any]:
+    """The robot of a sweep's summary and the limits and f_ref its metrics are judged by
+    (nothing for the IPAnema Mini: its summary stays as it was)."""
+    if robot is None:
+        return {}
+    return {
+        "robot": robot.name,
+        "robot_file": str(robot.source),
+        "m": int(robot.m),
+        "f_min": float(robot.f_min),
+        "f_max": float(robot.f_max),
+        "f_ref": float(robot.f_ref),
+    }
 
 
 def _write_json(path: Path, obj: Any) -> None:
@@ -352,6 +402,15 @@ def _sweep_once(
     cache.mkdir(parents=True, exist_ok=True)
     if not _fmu_files(fmu_dir):
         raise FileNotFoundError(f"no FMUs in {fmu_dir} (run `cdpr-fcn build` first)")
+    robot = _robot(spec.robot_file)
+    if robot is not None:
+        from sims.experiments.scenarios import built_for
+
+        if not built_for(robot, fmu_dir):
+            raise SpecError(
+                f"the FMUs in {fmu_dir} were not built for robot {robot.name!r} "
+                f"({spec.robot_file}): `cdpr-fcn build --robot {spec.robot_file} --out DIR`"
+            )
     check_overrides(spec, fmu_dir)
     points = expand_points(spec)
     records: dict[str, dict[str, Any]] = {}
@@ -387,8 +446,11 @@ def _sweep_once(
                     )
                 # extract the FMUs and load the models on every worker, before any point
                 ready = client.run(
-                    prepare_worker, str(fmu_dir), _systems_of(spec, todo), workers=only
+                    prepare_worker, str(fmu_dir), _systems_of(spec, todo, fmu_dir), workers=only
                 )
+                for w, r in ready.items():
+                    if "warm_error" in r:  # the points then fail with their own errors, or run
+                        say(f"sweep: warming worker {w} failed: {r['warm_error']}")
                 bad = {w: r["error"] for w, r in ready.items() if "error" in r}
                 instantiated = sum(r.get("instantiated", 0) for r in ready.values())
                 if bad:
@@ -400,7 +462,7 @@ def _sweep_once(
                 # the longest points first (submitted first, and Dask runs higher priorities
                 # first): the last points to finish are short ones, so no worker idles long at
                 # the end while another finishes a long one
-                steps = {p.id: estimated_steps(spec.experiment, p.parameters) for p in todo}
+                steps = {p.id: estimated_steps(spec.experiment, p.parameters, robot) for p in todo}
                 todo = sorted(todo, key=lambda p: -steps[p.id])
                 futures = {
                     client.submit(
@@ -408,6 +470,7 @@ def _sweep_once(
                         spec.experiment,
                         p.parameters,
                         str(fmu_dir),
+                        spec.robot_file,
                         key=f"sweep-{p.id}-{os.urandom(3).hex()}",
                         pure=False,
                         priority=int(steps[p.id]),
@@ -439,6 +502,8 @@ def _sweep_once(
                         "parameters": p.parameters,
                         **res,
                     }
+                    if robot is not None:  # the Mini's records stay as they were
+                        record["robot"] = {"name": robot.name, "sha256": spec.robot_sha256}
                     _write_json(cache / f"{p.id}.json", record)
                     records[p.id] = record
                     instantiated += record.get("instantiated") or 0
@@ -464,6 +529,7 @@ def _sweep_once(
         "spec": spec.name,
         "experiment": spec.experiment,
         "quick": spec.quick,
+        **_robot_keys(robot),
         "table": str(table),
         "plots": [str(p) for p in plots],
         "cache": str(cache),

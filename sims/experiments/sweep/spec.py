@@ -39,6 +39,7 @@ __all__ = [
     "check_overrides",
     "estimated_steps",
     "expand_points",
+    "for_robot",
     "load_spec",
     "parse_spec",
     "point_function",
@@ -100,7 +101,13 @@ QUICK_SAMPLES = 2
 QUICK_WHOLE_AXES = ("controller",)
 
 
-RANGE = re.compile(r"^(?P<base>[^\[\]]+)\[(?P<lo>\d+):(?P<hi>\d+)\]$")
+#: ``Component.v[lo:hi]``: elements lo..hi (1-based, inclusive); ``hi`` may be a multiple of the
+#: robot's cable count, ``m`` or ``3m`` (e.g. ``Plant.zero_offset[1:m]``, one per cable;
+#: ``Plant.anchor_error[1:3m]``, x, y, z of each anchor)
+RANGE = re.compile(r"^(?P<base>[^\[\]]+)\[(?P<lo>\d+):(?P<hi>\d+|\d*m)\]$")
+
+#: the cable count ``m`` of a range's ``hi`` when the sweep has no robot: the IPAnema Mini's
+MINI_M = 8
 
 
 MAX_DEFAULT_PLOTS = 6
@@ -134,6 +141,13 @@ class SweepSpec:
     name: str = "sweep"
     #: a ``--quick`` subset (:func:`quick_spec`): shortened runs, ids of their own
     quick: bool = False
+    #: the robot every point runs (:func:`for_robot`): its file (None: the IPAnema Mini), the
+    #: SHA-256 of that file (part of every point id), its cable count (``m`` of index ranges)
+    robot_file: str | None = None
+    robot_sha256: str | None = None
+    m: int = MINI_M
+    #: [plot] x as written (index ranges unexpanded: ``m`` is the robot's)
+    plot_keys: list[str] = field(default_factory=list)
 
     @property
     def swept(self) -> list[str]:
@@ -203,12 +217,19 @@ def _experiment_arguments(name: str) -> tuple[set[str], set[str]]:
     return names, required
 
 
-def _expand_key(key: str) -> list[str]:
-    """``"Plant.zero_offset[1:3]"`` -> the elements ``[1]``, ``[2]``, ``[3]``; other keys as is."""
+def _expand_key(key: str, cables: int = MINI_M) -> list[str]:
+    """``"Plant.zero_offset[1:3]"`` -> the elements ``[1]``, ``[2]``, ``[3]``; other keys as is.
+
+    ``cables``: the robot's m, for a range ending in ``m`` or ``km`` (``[1:3m]``: 1..3 m)."""
     m = RANGE.match(key)
     if not m:
         return [key]
-    lo, hi = int(m["lo"]), int(m["hi"])
+    hi_text = m["hi"]
+    if hi_text.endswith("m"):
+        hi = int(hi_text[:-1] or 1) * cables
+    else:
+        hi = int(hi_text)
+    lo = int(m["lo"])
     if "." not in m["base"]:
         raise SpecError(f"{key!r}: an index range is only allowed for FMU parameters")
     if lo < 1 or hi < lo:
@@ -343,7 +364,9 @@ def parse_spec(data: Mapping[str, Any], name: str = "sweep") -> SweepSpec:
     if group is not None and not isinstance(group, str):
         raise SpecError("[plot] group must be a parameter name")
     plot = PlotSpec(list(metrics), [k for x in xs for k in _expand_key(x)], group)
-    return SweepSpec(experiment, mode, n, seed, fixed, grid, random, plot, name)
+    out = SweepSpec(experiment, mode, n, seed, fixed, grid, random, plot, name)
+    out.plot_keys = list(xs)
+    return out
 
 
 def load_spec(path: str | Path) -> SweepSpec:
@@ -416,13 +439,17 @@ def _canonical(value: Any) -> Any:
     return value.item() if isinstance(value, np.generic) else value
 
 
-def point_id(experiment: str, parameters: Mapping[str, Any], quick: bool = False) -> str:
+def point_id(
+    experiment: str, parameters: Mapping[str, Any], quick: bool = False, robot: str | None = None
+) -> str:
     """A stable id of a point: 16 hex digits of SHA-256 over the experiment and its parameters.
 
     Independent of key order, and of the spec the point came from: the same run has the same
     id in any sweep, so a cached result serves every spec that contains it. Ints and floats are
     kept apart (``1`` and ``1.0`` are different ids; write a float as ``1.0`` throughout).
     ``quick``: a point of a ``--quick`` subset; its id is different from any full point's.
+    ``robot``: the SHA-256 of the robot file the point runs (:func:`for_robot`); None for the
+    IPAnema Mini, whose ids are those of a sweep without a robot.
     """
     obj: dict[str, Any] = {
         "experiment": experiment,
@@ -430,6 +457,8 @@ def point_id(experiment: str, parameters: Mapping[str, Any], quick: bool = False
     }
     if quick:
         obj["quick"] = True
+    if robot is not None:
+        obj["robot"] = robot
     text = json.dumps(obj, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -459,7 +488,7 @@ def _draws(spec: SweepSpec, sample: int) -> dict[str, Any]:
     """
     out: dict[str, Any] = {}
     for key, dist in spec.random.items():
-        for k in _expand_key(key):
+        for k in _expand_key(key, spec.m):
             rng = np.random.default_rng([int(spec.seed or 0), sample, _key_seed(k)])
             out[k] = _draw(dist, rng)
     return out
@@ -474,10 +503,10 @@ def expand_points(spec: SweepSpec) -> list[Point]:
     Keys with an index range ``v[a:b]`` set every element (the same value in [fixed]/[grid];
     an independent draw each in [random]).
     """
-    fixed = {k: v for key, v in spec.fixed.items() for k in _expand_key(key)}
+    fixed = {k: v for key, v in spec.fixed.items() for k in _expand_key(key, spec.m)}
     axes = list(spec.grid.items())
     combos = [
-        {k: v for (key, _), v in zip(axes, values, strict=True) for k in _expand_key(key)}
+        {k: v for (key, _), v in zip(axes, values, strict=True) for k in _expand_key(key, spec.m)}
         for values in itertools.product(*(vals for _, vals in axes))
     ]
     samples: list[int | None] = list(range(spec.n or 0)) if spec.mode == "random" else [None]
@@ -489,17 +518,19 @@ def expand_points(spec: SweepSpec) -> list[Point]:
             params = {**fixed, **combo, **drawn}
             if spec.quick:
                 params = _quick_parameters(spec.experiment, params)
-            pid = point_id(spec.experiment, params, quick=spec.quick)
+            pid = point_id(spec.experiment, params, quick=spec.quick, robot=spec.robot_sha256)
             if pid not in seen:
                 seen.add(pid)
                 points.append(Point(pid, params, sample))
     return points
 
 
-def estimated_steps(experiment: str, parameters: Mapping[str, Any]) -> float:
+def estimated_steps(experiment: str, parameters: Mapping[str, Any], robot: Any = None) -> float:
     """The communication steps a point simulates (its cost, to run the longest points first).
 
-    0 when it cannot be told (the point will fail anyway, or has an odd target).
+    ``robot``: the :class:`cdpr.Robot` of the sweep (None: the IPAnema Mini), whose home pose
+    and named points the lines run between. 0 when it cannot be told (the point will fail
+    anyway, or has an odd target).
     """
     try:
         function = point_function(experiment, parameters)
@@ -510,15 +541,25 @@ def estimated_steps(experiment: str, parameters: Mapping[str, Any]) -> float:
         elif function == "static_line":
             sim = args["n_poses"] * (args["ramp"] + args["hold"])
         else:
-            from cdpr import POSITIONS
             from trajectory_fmu.profile import PointToPoint
 
-            def pose(target: Any) -> np.ndarray:
-                xyz = POSITIONS[target] if isinstance(target, str) else target
-                return np.array([*xyz, 0.0, 0.0, 0.0], dtype=float)
+            if robot is None:
+                from cdpr import POSITIONS
 
+                def pose(target: Any) -> np.ndarray:
+                    xyz = POSITIONS[target] if isinstance(target, str) else target
+                    return np.array([*xyz, 0.0, 0.0, 0.0], dtype=float)
+
+                start = pose("r0")
+            else:
+                from sims.experiments.scenarios import pose_of, robot_home
+
+                def pose(target: Any) -> np.ndarray:
+                    return pose_of(target, robot)
+
+                start = robot_home(robot)
             profile = PointToPoint(
-                pose("r0"), pose(args["target"]), args["speed"], args["a_max"], args["t_start"]
+                start, pose(args["target"]), args["speed"], args["a_max"], args["t_start"]
             )
             sim = profile.t_end + args["t_after"]
         return max(float(sim) / step, 0.0)
@@ -536,7 +577,8 @@ def check_overrides(spec: SweepSpec, fmu_dir: str | Path) -> None:
     from sims.cosim.master import read_ssd
 
     variables: dict[str, set[str]] = {}
-    for ssd in sorted(SYSTEMS_DIR.glob("*.ssd")):
+    # the shipped loops and those a build for a robot wrote beside its FMUs (m-sized)
+    for ssd in [*sorted(SYSTEMS_DIR.glob("*.ssd")), *sorted(fmu_dir.glob("*.ssd"))]:
         try:
             system = read_ssd(ssd)
         except Exception:  # a system being written by someone else: not ours to judge
@@ -550,7 +592,7 @@ def check_overrides(spec: SweepSpec, fmu_dir: str | Path) -> None:
         k
         for table in (spec.fixed, spec.grid, spec.random)
         for key in table
-        for k in _expand_key(key)
+        for k in _expand_key(key, spec.m)
         if "." in k
     ]
     for k in keys:
@@ -559,3 +601,108 @@ def check_overrides(spec: SweepSpec, fmu_dir: str | Path) -> None:
             raise SpecError(f"{k!r}: no component {comp!r} (components: {sorted(variables)})")
         if var not in variables[comp]:
             raise SpecError(f"{k!r}: component {comp} has no parameter {var!r}")
+
+
+#: keys whose values name a pose: a named point of the robot, or coordinates (m)
+_POSE_KEYS = ("position", "target")
+
+
+def _values(spec: SweepSpec, key: str) -> list[tuple[str, Any]]:
+    """Every value ``key`` takes in the spec, with the table it is in ([random] ``choice``
+    lists; other distributions draw numbers)."""
+    out: list[tuple[str, Any]] = []
+    if key in spec.fixed:
+        out.append(("fixed", spec.fixed[key]))
+    out += [("grid", v) for v in spec.grid.get(key, [])]
+    dist = spec.random.get(key)
+    if dist is not None and "choice" in dist:
+        out += [("random", v) for v in dist["choice"]]
+    return out
+
+
+def for_robot(spec: SweepSpec, robot: Any) -> SweepSpec:
+    """The spec run on ``robot`` (a :class:`cdpr.Robot`), checked before anything is built.
+
+    The IPAnema Mini (``robot`` None or equal to the shipped Mini) returns ``spec`` as it is:
+    the same points, ids and results as without a robot. Another robot:
+
+    - every point id includes the SHA-256 of the robot file (a cache never mixes robots);
+    - index ranges ending in ``m`` (``Plant.zero_offset[1:m]``, ``[1:3m]``) expand to its m;
+    - a ``position``/``target`` must name one of its points (``home`` or its ``[points]``) or
+      be coordinates x, y, z (m);
+    - a plant preset made for another robot (``table2``, the Mini's fitted anchor errors) and
+      the MPC controller (the Mini's comparison only) are refused, as by ``cdpr-fcn run``;
+    - a disturbance without ``mass`` gets the robot's payload
+      (:func:`sims.experiments.study.default_payload`: its ``[study] payload_mass``, else half
+      the largest payload for which home stays wrench-feasible) in [fixed], so the table shows
+      what was placed.
+
+    Every metric of a point (p, f_dev, f_mean) is then judged by the robot's f_min, f_max and
+    f_ref (:class:`sims.experiments.scenarios.Settings` with ``robot``).
+
+    Raises
+    ------
+    SpecError
+        One line naming the key, the value and the robot.
+    """
+    from sims.experiments.scenarios import (
+        PRESET_ROBOTS,
+        check_preset,
+        is_mini,
+        pose_of,
+        robot_hash,
+    )
+
+    if is_mini(robot):
+        return spec
+    for table, value in _values(spec, "preset"):
+        if value in PRESET_ROBOTS:
+            try:
+                check_preset(str(value), robot)
+            except ValueError as exc:
+                raise SpecError(f"[{table}] 'preset': {exc}") from None
+    for table, value in _values(spec, "controller"):
+        if value == "mpc":
+            raise SpecError(
+                f"[{table}] 'controller': the MPC baseline runs only on the IPAnema Mini here, "
+                f"not on {robot.name!r}: use ik or fcn"
+            )
+    for key in _POSE_KEYS:
+        for table, value in _values(spec, key):
+            if not isinstance(value, str | list):
+                raise SpecError(
+                    f"[{table}] {key!r}: {value!r} is neither a point name nor coordinates"
+                )
+            try:
+                pose_of(value, robot)
+            except ValueError as exc:
+                raise SpecError(f"[{table}] {key!r}: {exc}") from None
+    for key in spec.random:
+        if key in _POSE_KEYS and "choice" not in spec.random[key]:
+            raise SpecError(f"[random] {key!r}: only a choice of points or coordinates")
+    fixed = dict(spec.fixed)
+    if spec.experiment == "disturbance" and not _values(spec, "mass"):
+        from sims.experiments.study import default_payload
+
+        # the payload `cdpr-fcn run disturbance --robot FILE` places without --mass
+        try:
+            fixed["mass"] = float(default_payload(robot))
+        except (RuntimeError, ValueError) as exc:  # e.g. no payload limit: the user must say
+            raise SpecError(
+                f"disturbance on {robot.name!r}: no default payload ({exc}); set mass = KG in "
+                "[fixed] or [grid]"
+            ) from None
+    out = replace(
+        spec,
+        fixed=fixed,
+        robot_file=str(Path(robot.source).resolve()),
+        robot_sha256=robot_hash(robot),
+        m=int(robot.m),
+    )
+    keys = spec.plot_keys or spec.plot.x
+    out.plot = replace(spec.plot, x=[k for x in keys for k in _expand_key(x, out.m)])
+    # the index ranges once more, now with the robot's m (a range must still make sense)
+    for table in (out.fixed, out.grid, out.random):
+        for key in table:
+            _expand_key(key, out.m)
+    return out

@@ -1,11 +1,16 @@
 """Fixtures of the native FMU's tests: FcnControllerNative.fmu and FcnController.fmu, each built
-once per session, and the native FMU's sources/ written to a folder."""
+once per session, the native FMU's sources/ written to a folder, and native FMUs for the test
+robots with 7 and 12 cables (robots/*.toml)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 import pytest
+
+# TEST_ROBOTS lives in the harness, not here: `from conftest import ...` finds whichever conftest
+# module pytest imported first under that name (tests/third_party has one too)
+from fcn_native_harness import TEST_ROBOTS
 
 
 @pytest.fixture(scope="session")
@@ -31,3 +36,14 @@ def native_sources(native_fmu: Path, tmp_path_factory: pytest.TempPathFactory) -
     from fcn_fmu.native.bench import extract_sources
 
     return extract_sources(native_fmu, tmp_path_factory.mktemp("native_sources"))
+
+
+@pytest.fixture(scope="session")
+def robot_fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """FcnControllerNative.fmu for each of :data:`TEST_ROBOTS`, with its linux64 binary."""
+    from fcn_fmu.native import build_native_fmu
+
+    return {
+        key: build_native_fmu(tmp_path_factory.mktemp(f"native_{key}"), robot_file)
+        for key, robot_file in TEST_ROBOTS.items()
+    }

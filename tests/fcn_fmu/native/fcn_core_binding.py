@@ -1,6 +1,7 @@
-"""fcn_core.c compiled alone for any m (-DFCN_M=m) and called through ctypes, so the C cycle
-can be compared with fcn_fmu.algorithm for robots the FMU interface (m = 8) does not cover:
-m - n = 1 (closed form) and m - n = 3 (the Jacobi SVD of Algorithm 1)."""
+"""fcn_core.c compiled alone for any m and n (-DFCN_M=m -DFCN_N=n) and called through ctypes, so
+the C cycle can be compared with fcn_fmu.algorithm for robots the FMU interface (m = 8) does not
+cover: m - n = 1 (closed form) and m - n = 3 (the Jacobi SVD of Algorithm 1), spatial (n = 6)
+and planar (n = 3)."""
 
 from __future__ import annotations
 
@@ -18,9 +19,10 @@ __all__ = ["CoreController", "compile_core"]
 D, I = ctypes.c_double, ctypes.c_int
 
 
-def compile_core(m: int, folder: Path, *, jacobi: bool = False) -> ctypes.CDLL:
-    """fcn_core.c as a shared library for m cables (FCN_PROCRUSTES_JACOBI with jacobi)."""
-    out = Path(folder) / f"fcn_core_m{m}{'_jacobi' if jacobi else ''}.so"
+def compile_core(m: int, folder: Path, *, jacobi: bool = False, n: int = 6) -> ctypes.CDLL:
+    """fcn_core.c as a shared library for m cables and n degrees of freedom (6 spatial, 3
+    planar: FCN_N, whose default FCN_DOF_ROWS are 0, 1, 5), FCN_PROCRUSTES_JACOBI with jacobi."""
+    out = Path(folder) / f"fcn_core_m{m}_n{n}{'_jacobi' if jacobi else ''}.so"
     command = [
         find_compiler(),
         "-std=c99",
@@ -31,6 +33,7 @@ def compile_core(m: int, folder: Path, *, jacobi: bool = False) -> ctypes.CDLL:
         *WARNING_FLAGS,
         "-Werror",
         f"-DFCN_M={m}",
+        f"-DFCN_N={n}",
         "-DFCN_CORE_BINDINGS",
         *(["-DFCN_PROCRUSTES_JACOBI"] if jacobi else []),
         str(SOURCE_DIR / "fcn_core.c"),
@@ -42,8 +45,8 @@ def compile_core(m: int, folder: Path, *, jacobi: bool = False) -> ctypes.CDLL:
     return ctypes.CDLL(str(out))
 
 
-def _structs(m: int) -> tuple[type, type, type]:
-    k = m - 6
+def _structs(m: int, n: int = 6) -> tuple[type, type, type]:
+    k = m - n
     scalars = ("K_p", "K_i", "K_d", "T_f", "p_scale", "f_min", "f_max", "k_c", "T")
 
     class Params(ctypes.Structure):
@@ -108,7 +111,7 @@ class CoreController:
             **settings,
         }
         m = robot.m
-        Params, Memory, Output = _structs(m)
+        Params, Memory, Output = _structs(m, robot.n)
         for struct, name in ((Params, "params"), (Memory, "memory"), (Output, "output")):
             size = getattr(lib, f"fcn_sizeof_{name}")
             size.restype = ctypes.c_ulong

@@ -28,6 +28,8 @@ __all__ = [
     "input_names",
     "output_names",
     "max_abs_differences",
+    "assert_equivalent",
+    "TOLERANCES",
     "FMI_ERROR",
 ]
 
@@ -49,6 +51,11 @@ class Inputs:
     def row(self, k: int) -> list[float]:
         """The 6 + m + 1 input values of step k, in input_names order."""
         return [*self.x_des[k], *self.f[k], float(self.f_ref[k])]
+
+
+ROBOTS = Path(__file__).resolve().parent / "robots"
+TEST_ROBOTS = {"seven": ROBOTS / "seven_cable.toml", "twelve": ROBOTS / "twelve_cable.toml"}
+"""Robot files for the native FMU's any-m tests (test fixtures, not shipped robots)."""
 
 
 def input_names(m: int) -> list[str]:
@@ -189,15 +196,16 @@ def run_controller_fmu(
 
 
 def run_algorithm(
-    inputs: Inputs, *, cycles_per_step: int = 1, **controller_args: Any
+    inputs: Inputs, *, cycles_per_step: int = 1, robot: Any = None, **controller_args: Any
 ) -> dict[str, np.ndarray]:
-    """The same sequence through fcn_fmu.algorithm.FcnController (IPAnema Mini): each input row
-    held for ``cycles_per_step`` cycles; outputs of the last cycle of each row."""
+    """The same sequence through fcn_fmu.algorithm.FcnController (``robot``, default the
+    IPAnema Mini): each input row held for ``cycles_per_step`` cycles; outputs of the last
+    cycle of each row."""
     from cdpr import ipanema_mini
     from fcn_fmu.algorithm import FcnController
     from fcn_fmu.native.interface import python_interface
 
-    robot = ipanema_mini()
+    robot = ipanema_mini() if robot is None else robot
     # the FMUs' start values where the algorithm's defaults differ (T_f: 2 ms in the slave)
     starts = {v.name: v.start for v in python_interface()}
     controller_args.setdefault("T_f", float(starts.get("T_f", 0.0)))
@@ -221,3 +229,60 @@ def max_abs_differences(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> d
         diff = float(np.max(np.abs(values - b[name])))
         groups[group] = max(groups.get(group, 0.0), diff)
     return groups
+
+
+# Open loop, native against the Python reference (test_native_equivalence's docstring): l_cmd
+# within 1e-12 m, alpha and beta within 1e-9 N, p and f_mean within 1e-12.
+TOLERANCES = {"l_cmd": 1e-12, "alpha": 1e-9, "beta": 1e-9, "p": 1e-12, "f_mean": 1e-12}
+TOLERANCES |= {"alpha_norm": 1e-9, "beta_norm": 1e-9}
+
+
+def assert_equivalent(native: dict, python: dict, label: str) -> dict[str, float]:
+    """Assert every output group of two runs within :data:`TOLERANCES`; the differences."""
+    diff = max_abs_differences(native, python)
+    print(f"{label}: max |native - python| = {diff}")
+    assert set(TOLERANCES) <= set(diff)
+    for group, tol in TOLERANCES.items():
+        assert diff[group] <= tol, f"{label}: {group} differs by {diff[group]:.3g} > {tol}"
+    return diff
+
+
+def closed_loop_forces(
+    robot: Any,
+    plant: Any,
+    x: np.ndarray,
+    fmu: Path | None,
+    unzip: Path,
+    params: dict[str, float],
+    T_f: float,
+) -> np.ndarray:
+    """The controller (the FMU in fmpy, or the Python algorithm with T_f for None) and ``plant``
+    in a loop at the robot's cycle time along the desired poses ``x`` (steps, 6); the plant's
+    cable forces, (steps, m)."""
+    from fcn_fmu.algorithm import FcnController
+
+    steps, m, dt = len(x), robot.m, robot.cycle_time
+    forces = np.empty((steps, m))
+    if fmu is None:
+        controller = FcnController(robot, T_f=T_f)
+        for n in range(steps):
+            plant.l_cmd = controller.step(x[n], plant.f.copy(), robot.f_ref).l_cmd
+            plant.step(dt)
+            forces[n] = plant.f
+        return forces
+    with open_slave(fmu, unzip) as inst:
+        ins = [inst.vr[f"x_des[{i}]"] for i in range(1, 7)]
+        ins += [inst.vr[f"f[{i}]"] for i in range(1, m + 1)]
+        outs = [inst.vr[f"l_cmd[{i}]"] for i in range(1, m + 1)]
+        inst.slave.setupExperiment(startTime=0.0)
+        inst.set(params)
+        inst.slave.enterInitializationMode()
+        inst.slave.setReal(ins, [*x[0], *plant.f])
+        inst.slave.exitInitializationMode()
+        for n in range(steps):
+            inst.slave.setReal(ins, [*x[n], *plant.f])
+            inst.slave.doStep(currentCommunicationPoint=n * dt, communicationStepSize=dt)
+            plant.l_cmd = np.array(inst.slave.getReal(outs))
+            plant.step(dt)
+            forces[n] = plant.f
+    return forces

@@ -6,6 +6,9 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import pytest
+from fcn_native_harness import TEST_ROBOTS
+
 from fcn_fmu.native import measure_native_step
 
 
@@ -18,6 +21,18 @@ def test_measure_native_step(native_fmu: Path) -> None:
         "fcn_native_fmu_step_us",
     }
     assert all(math.isfinite(v) and v > 0.0 for v in figures.values())
+
+
+def test_measure_native_step_for_a_robot(robot_fmus: dict[str, Path]) -> None:
+    """The bench of a 12-cable build; an FMU built for another robot is refused."""
+    figures = measure_native_step(
+        robot_fmus["twelve"], cycles=500, fmu_steps=200, robot_file=TEST_ROBOTS["twelve"]
+    )
+    assert all(math.isfinite(v) and v > 0.0 for v in figures.values())
+    with pytest.raises(ValueError, match="was built for robot 'seven-cable test robot'"):
+        measure_native_step(
+            robot_fmus["seven"], cycles=10, fmu_steps=10, robot_file=TEST_ROBOTS["twelve"]
+        )
 
 
 def test_cdpr_fcn_bench_has_the_native_keys(capsys) -> None:

@@ -15,6 +15,7 @@ moves the forces far beyond the tolerance.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import io
 import json
 import zipfile
@@ -208,8 +209,8 @@ def test_reproduce_comparison_reruns_and_can_fail(fmu_dir: Path) -> None:
 
 
 def test_cli_build_robot_sets_the_native_start_values(tmp_path: Path) -> None:
-    """``cdpr-fcn build --robot FILE``: FcnControllerNative.fmu's start values are the file's;
-    a robot file the native FMU refuses (m = 9) stops the build first, exit 2, one line."""
+    """``cdpr-fcn build --robot FILE``: both controller FMUs' start values are the file's;
+    a robot with 7 cables gives a 7-cable native FMU that names the robot file's SHA-256."""
     from cdpr import IPANEMA_MINI_FILE
 
     text = IPANEMA_MINI_FILE.read_text()
@@ -227,12 +228,18 @@ def test_cli_build_robot_sets_the_native_start_values(tmp_path: Path) -> None:
         return float(next(v.start for v in md.modelVariables if v.name == name))
 
     assert start("FcnControllerNative.fmu", "f_ref") == 18.25
-    assert start("FcnController.fmu", "f_ref") == 17.5  # the Python FMUs read robots at run time
+    # FcnController.fmu is made for the robot of the build too (fmu_common.built_robot)
+    assert start("FcnController.fmu", "f_ref") == 18.25
 
-    last = text.rindex("[[cable]]")
-    end = text.index("# ---- plant model", last)
-    nine = tmp_path / "nine.toml"
-    nine.write_text(text[:end] + text[last:end] + text[end:])
-    code, stdout, err = _cli("build", "--out", str(tmp_path / "x"), "--robot", str(nine))
-    assert code == 2 and "m = 9 cables" in err and len(err.strip().splitlines()) == 1, err
-    assert not (tmp_path / "x" / "FcnController.fmu").exists()
+    # another m: the native FMU is sized from the robot and records it (interface sheet too)
+    from fcn_native_harness import TEST_ROBOTS
+
+    seven = TEST_ROBOTS["seven"]
+    out7 = tmp_path / "seven"
+    code, stdout, err = _cli("build", "--out", str(out7), "--robot", str(seven), "--json")
+    assert code == 0, err
+    md = read_model_description(str(out7 / "FcnControllerNative.fmu"))
+    assert sum(1 for v in md.modelVariables if v.name.startswith("l_cmd[")) == 7
+    sha256 = hashlib.sha256(seven.read_bytes()).hexdigest()
+    assert sha256 in md.description
+    assert sha256 in (out7 / "FcnControllerNative.md").read_text()

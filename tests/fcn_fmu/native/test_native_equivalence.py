@@ -20,26 +20,16 @@ import numpy as np
 import pytest
 from fcn_core_binding import CoreController, compile_core
 from fcn_native_harness import (
-    max_abs_differences,
+    TOLERANCES,
+    assert_equivalent,
     motion_inputs,
+    output_names,
     run_algorithm,
     run_controller_fmu,
 )
 
 from cdpr import ipanema_mini
 from fcn_fmu.algorithm import FcnController
-
-TOLERANCES = {"l_cmd": 1e-12, "alpha": 1e-9, "beta": 1e-9, "p": 1e-12, "f_mean": 1e-12}
-TOLERANCES |= {"alpha_norm": 1e-9, "beta_norm": 1e-9}
-
-
-def _assert_equivalent(native: dict, python: dict, label: str) -> dict[str, float]:
-    diff = max_abs_differences(native, python)
-    print(f"{label}: max |native - python| = {diff}")
-    assert set(TOLERANCES) <= set(diff)
-    for group, tol in TOLERANCES.items():
-        assert diff[group] <= tol, f"{label}: {group} differs by {diff[group]:.3g} > {tol}"
-    return diff
 
 
 def _assert_covers_both_p_regimes(run: dict) -> None:
@@ -63,7 +53,7 @@ def test_fmu_matches_the_algorithm(native_fmu: Path, tmp_path: Path, settings: d
     native = run_controller_fmu(native_fmu, inputs, tmp_path, parameters=settings)
     python = run_algorithm(inputs, **settings)
     _assert_covers_both_p_regimes(python)
-    _assert_equivalent(native, python, f"FMU vs algorithm {settings}")
+    assert_equivalent(native, python, f"FMU vs algorithm {settings}")
     if settings.get("enable_fcn", True):
         assert np.max(np.abs(python["beta[1]"])) > 0.1, "the PID must be active"
     else:
@@ -74,13 +64,21 @@ def test_fmu_matches_the_algorithm(native_fmu: Path, tmp_path: Path, settings: d
 
 
 def test_initialization_outputs_the_ik_lengths(native_fmu: Path, tmp_path: Path) -> None:
+    """After fmi2ExitInitializationMode, before any step: l_cmd = IK(x_des), f_mean (Eq. 20)
+    and p (Eq. 12) of the inputs; alpha, beta and their norms 0 (no cycle has run)."""
     from cdpr import inverse_kinematics
 
     inputs = motion_inputs(3, 1e-3)
+    inputs.f[0, 0] = 31.0  # N, above f_max = 25: p > 1
     native = run_controller_fmu(native_fmu, inputs, tmp_path)
+    first = run_algorithm(inputs)  # its row 0 is the first cycle on the inputs of row 0
+    init = dict(zip(output_names(8, 2), native["init"], strict=True))
     kin = inverse_kinematics(ipanema_mini(), inputs.x_des[0], "pulley")
     assert np.abs(native["init"][:8] - kin.l).max() <= 1e-12
-    assert native["init"][-3] == pytest.approx(np.mean(inputs.f[0]), abs=1e-12)  # f_mean
+    assert init["f_mean"] == pytest.approx(np.mean(inputs.f[0]), abs=1e-12)
+    assert init["p"] == first["p"][0] > 1.0  # Eq. 12 of the same f: the same operations
+    rest = ("alpha[1]", "alpha[2]", "beta[1]", "beta[2]", "alpha_norm", "beta_norm")
+    assert all(init[name] == 0.0 for name in rest)
 
 
 def test_steps_of_several_sample_times(native_fmu: Path, tmp_path: Path) -> None:
@@ -88,7 +86,7 @@ def test_steps_of_several_sample_times(native_fmu: Path, tmp_path: Path) -> None
     inputs = motion_inputs(200, 3e-3)
     native = run_controller_fmu(native_fmu, inputs, tmp_path, step_size=3e-3)
     python = run_algorithm(inputs, cycles_per_step=3)
-    _assert_equivalent(native, python, "h = 3 T")
+    assert_equivalent(native, python, "h = 3 T")
 
 
 @pytest.mark.parametrize(
@@ -102,7 +100,7 @@ def test_both_fmus_in_fmpy(
     python = run_controller_fmu(python_fmu, inputs, tmp_path / "py", parameters=settings)
     native = run_controller_fmu(native_fmu, inputs, tmp_path / "c", parameters=settings)
     _assert_covers_both_p_regimes(python)
-    _assert_equivalent(native, python, f"FcnControllerNative.fmu vs FcnController.fmu {settings}")
+    assert_equivalent(native, python, f"FcnControllerNative.fmu vs FcnController.fmu {settings}")
     assert np.abs(native["init"] - python["init"]).max() <= 1e-12
 
 

@@ -71,6 +71,7 @@ def test_reset_restores_start_values_and_leaves_the_error_state(
             inst.slave.doStep(currentCommunicationPoint=0.0, communicationStepSize=0.7e-3)
         assert _error_code(inst) == 1
         inst.slave.reset()
+        inst.slave.enterInitializationMode()  # FMI 2.0: no getter in the instantiated state
         assert _error_code(inst) == 0
         assert inst.slave.getString([inst.vr["kinematics"]]) == [b"pulley"]
         assert inst.real(["K_p"]) == [0.206]

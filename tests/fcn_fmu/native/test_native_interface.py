@@ -14,8 +14,9 @@ import pytest
 from fcn_native_harness import motion_inputs, run_algorithm, run_controller_fmu
 from fmpy import read_model_description
 
-from cdpr import IPANEMA_MINI_FILE, ipanema_mini
-from fcn_fmu.native import NativeBuildError, build_native_fmu
+from cdpr import IPANEMA_MINI_FILE, Robot, ipanema_mini
+from cdpr.forces import home_pretension
+from fcn_fmu.native import build_native_fmu
 from fcn_fmu.native.interface import (
     NativeInterfaceError,
     Variable,
@@ -97,7 +98,7 @@ def test_sources_compile_warning_free(
     if shutil.which(compiler) is None:
         pytest.skip(f"no {compiler}")
     for source in ("fcn_fmi2.c", "fcn_core.c"):
-        for opt in ("-O0", "-O2"):
+        for opt in ("-O0", "-O2", "-O3"):
             command = [
                 compiler,
                 *flags,
@@ -170,7 +171,10 @@ def test_robot_file_sets_the_start_values(tmp_path: Path) -> None:
     fmu = build_native_fmu(tmp_path / "fmu", robot_file=robot_file, compile_binary=False)
     v = _variables(fmu)
     assert float(v["f_ref"].start) == 18.25
-    assert all(float(v[f"f[{i}]"].start) == 18.25 for i in range(1, 9))
+    # the forces start as the plant does at home: the IK pretension nearest to the new f_ref
+    f_home = home_pretension(Robot.from_file(robot_file))
+    assert [float(v[f"f[{i}]"].start) for i in range(1, 9)] == [float(f"{x:.16g}") for x in f_home]
+    assert abs(np.mean(f_home) - 18.25) < 1.0
     assert float(v["k_c"].start) == 30000.0
     assert float(v["a[1,1]"].start) == 0.501
     assert float(v["sample_time"].start) == 0.002
@@ -183,14 +187,18 @@ def test_robot_file_sets_the_start_values(tmp_path: Path) -> None:
     )
 
 
-def test_robot_with_another_m_is_refused(tmp_path: Path) -> None:
-    text = IPANEMA_MINI_FILE.read_text()
-    last = text.rindex("[[cable]]")
-    end = text.index("# ---- plant model", last)
-    robot_file = tmp_path / "nine.toml"
-    robot_file.write_text(text[:end] + text[last:end] + text[end:])
-    with pytest.raises(NativeBuildError, match="m = 9 cables.*m = 8"):
-        build_native_fmu(tmp_path / "fmu", robot_file=robot_file, compile_binary=False)
+@pytest.mark.parametrize(("m", "n"), [(3, 3), (6, 6)])
+def test_a_robot_without_redundancy_is_refused(m: int, n: int) -> None:
+    """FCN needs m > n cables (a nullspace): a planar (n = 3) or spatial (n = 6) robot with
+    m <= n stops the build, naming m and n (planar robots with m > 3: test_native_planar)."""
+    from fcn_fmu.native.interface import native_interface
+
+    class Robot:
+        name = "not redundant"
+
+    Robot.m, Robot.n = m, n
+    with pytest.raises(NativeInterfaceError, match=rf"m > n = {n} cables, got m = {m}"):
+        native_interface(Robot())  # type: ignore[arg-type]
 
 
 def test_interface_drift_is_refused() -> None:
