@@ -37,8 +37,34 @@ import numpy as np
 
 from cdpr.forces import P_SCALE_PAPER, limit_violation_kernel, mean_force_kernel
 from cdpr.jit import njit
-from cdpr.kinematics import IK_OK, ik_error, ik_pose_kernel, kinematics_arrays, uses_pulleys
+from cdpr.kinematics import (
+    IK_OK,
+    ik_error,
+    ik_pose_kernel,
+    inverse_kinematics,
+    kinematics_arrays,
+    uses_pulleys,
+)
 from cdpr.robot import Robot
+from fcn_fmu.supervisor import (
+    EV_ERROR,
+    EV_RECOVER,
+    FALLBACK,
+    HOLD,
+    NORMAL,
+    RECOVER,
+    FaultError,
+    SupervisorParams,
+    cause_names,
+    detect_kernel,
+    first_faulty_cable,
+    limit_offsets_kernel,
+    supervisor_arrays,
+    supervisor_beta_from,
+    supervisor_beta_hold,
+    track_kernel,
+    transition_kernel,
+)
 
 __all__ = [
     "nullspace",
@@ -53,6 +79,7 @@ __all__ = [
     "locked_coordinates_error",
     "PAPER_GAINS",
     "T_F_DEFAULT",
+    "FAULT_STATUS",
     "nullspace_kernel",
     "procrustes_kernel",
     "nearest_orthogonal_kernel",
@@ -733,8 +760,13 @@ def fcn_cycle_kernel(
     pid_gains: np.ndarray,
     pid_state: np.ndarray,
     out: np.ndarray,
+    f_valid: bool,
+    sup_par: np.ndarray,
+    sup_state: np.ndarray,
+    sup_out: np.ndarray,
 ) -> int:
-    """Kernel of :meth:`FcnController.step`: IK, Algorithm 1, Algorithm 2, PID, Eq. 19.
+    """Kernel of :meth:`FcnController.step`: IK, Algorithm 1, Algorithm 2, the fault
+    supervisor (:mod:`fcn_fmu.supervisor`), PID, Eq. 19 and the offsets' limits.
 
     Parameters
     ----------
@@ -748,10 +780,15 @@ def fcn_cycle_kernel(
     state : [N_old (m (m-n), row-major), has N_old, beta (m-n)], updated in place.
     pid_gains, pid_state : :func:`pid_kernel`'s arrays (the state is updated in place).
     out : receives [l_cmd (m), alpha (m-n), beta (m-n), p, f_mean, |alpha|, |beta|].
+    f_valid : False if the forces f of this cycle are not a new measurement (a lost frame).
+    sup_par, sup_state, sup_out : the supervisor's parameters
+        (:meth:`fcn_fmu.supervisor.SupervisorParams.array`), its state (updated in place) and
+        its outputs (:data:`fcn_fmu.supervisor.SUP_OUT`).
 
     Returns
     -------
-    The status of :func:`cdpr.kinematics.ik_kernel`; nothing is updated unless it is IK_OK.
+    The status of :func:`cdpr.kinematics.ik_kernel`, or :data:`FAULT_STATUS` for a fault with
+    ``on_fault = "error"``; nothing is updated unless it is IK_OK.
     """
     n, m = dof.shape[0], geo.shape[1]
     k = m - n
@@ -781,13 +818,43 @@ def fcn_cycle_kernel(
     beta = out[m + k : m + 2 * k]
     delta_f = np.empty(m)
     p = force_correction_kernel(f, N, par[0], par[1], par[2], par[3], alpha, delta_f)
-    beta_state = state[m * k + 1 :]
+    beta_state = state[m * k + 1 :]  # the beta applied in the last cycle, then in this one
+    mask = detect_kernel(sup_par, sup_state, f, f_valid, k, par[4])
+    mode = transition_kernel(sup_par, sup_state, mask, beta_state, sup_out)
+    if sup_out[4] == EV_ERROR:
+        return FAULT_STATUS
+    dl = np.zeros(m)
+    limited = False
     if par[5] != 0.0:
-        pid_kernel(pid_gains, pid_state, alpha, beta_state)
-        dl = np.empty(m)
+        if mode == RECOVER and sup_out[4] == EV_RECOVER:
+            pid_state[:] = 0.0  # the PID restarts from zero, blended in from beta_from
+        integral = pid_state[:k].copy()
+        integrated = f_valid and (mode == NORMAL or mode == RECOVER)
+        if integrated and mode == NORMAL:
+            pid_kernel(pid_gains, pid_state, alpha, beta_state)
+        elif integrated:
+            beta_pid = np.empty(k)
+            pid_kernel(pid_gains, pid_state, alpha, beta_pid)
+            s = sup_state[1]
+            beta_from = supervisor_beta_from(sup_state, k)
+            for q in range(k):
+                beta_state[q] = (1.0 - s) * beta_from[q] + s * beta_pid[q]
+        elif mode == FALLBACK or mode == HOLD:
+            s = sup_state[1] if mode == FALLBACK else 1.0
+            beta_hold = supervisor_beta_hold(sup_state, k)
+            for q in range(k):
+                beta_state[q] = s * beta_hold[q]
         length_offsets_kernel(l, N, beta_state, par[4], dl)
+        limited = limit_offsets_kernel(sup_par, sup_state, dl, k)
+        if limited and integrated:
+            pid_state[:k] = integral  # anti-windup: no integration while a limit acts
         for i in range(m):
             l[i] = l[i] + dl[i]
+    track_kernel(sup_state, f, l, dl, k)
+    sup_out[0] = float(mask)
+    sup_out[1] = float(first_faulty_cable(sup_state, mask, m, k))
+    sup_out[2] = 1.0 if par[5] != 0.0 and (mode == NORMAL or mode == RECOVER) else 0.0
+    sup_out[3] = 1.0 if limited else 0.0
     a2, b2 = 0.0, 0.0
     for q in range(k):
         beta[q] = beta_state[q]
@@ -799,6 +866,9 @@ def fcn_cycle_kernel(
     out[m + 2 * k + 3] = math.sqrt(b2)
     return IK_OK
 
+
+#: the status of :func:`fcn_cycle_kernel` for a fault with ``on_fault = "error"``
+FAULT_STATUS = -1
 
 POSE_NAMES = ("x", "y", "z", "a", "b", "c")
 """The coordinates of the spatial pose [r; Cardan angles] (m, rad), as the ports x_des[1..6]."""
@@ -840,7 +910,11 @@ def locked_coordinates_error(robot: Robot, x_des: np.ndarray, name: str = "x_des
 
 
 class ControllerOutput(NamedTuple):
-    """One cycle's outputs: commanded lengths (m), diagnostics (N, or 1 for p)."""
+    """One cycle's outputs: commanded lengths (m), diagnostics (N, or 1 for p), and the fault
+    supervisor's (:mod:`fcn_fmu.supervisor`): the fault bit mask, the first cable at fault
+    (1-based, 0 none), whether FCN corrects forces, whether a limit of the offsets acted, and
+    the cycle's transition (:data:`fcn_fmu.supervisor.EVENTS` index) with its cable and
+    cause."""
 
     l_cmd: np.ndarray
     alpha: np.ndarray
@@ -849,6 +923,13 @@ class ControllerOutput(NamedTuple):
     f_mean: float
     alpha_norm: float
     beta_norm: float
+    fault: int = 0
+    fault_cable: int = 0
+    fcn_active: bool = True
+    limited: bool = False
+    event: int = 0
+    event_cable: int = 0
+    event_cause: int = 0
 
 
 class FcnController:
@@ -893,6 +974,7 @@ class FcnController:
         k_c: float | None = None,
         sample_time: float | None = None,
         T_f: float = 0.0,
+        supervisor: SupervisorParams | None = None,
     ) -> None:
         self.robot = robot
         self.kinematics = kinematics
@@ -922,13 +1004,24 @@ class FcnController:
         self.pid = Pid(k, self.sample_time, K_p, K_i, K_d, T_f)
         self._state = np.zeros(m * k + 1 + k)
         self._out_len = m + 2 * k + 4
+        if supervisor is None:
+            # the pulley model's lengths, as for the FMUs' start values (default_dl_max)
+            l_home = inverse_kinematics(robot, robot.spatial_pose(robot.home), "pulley").l
+            supervisor = SupervisorParams.defaults(robot, l_home)
+        self.supervisor = supervisor.validated()
+        self._sup_par = self.supervisor.array(self.sample_time)
+        self._sup_state, self._sup_out = supervisor_arrays(m, k)
         self._l, self._alpha, self._beta = slice(0, m), slice(m, m + k), slice(m + k, m + 2 * k)
         self.reset()
 
     def reset(self) -> None:
-        """Forget N_old and the PID state (start of a run)."""
+        """Forget N_old, the PID state and the supervisor's (start of a run)."""
         self._state[:] = 0.0
         self.pid.reset()
+        if hasattr(self, "_sup_state"):
+            self._sup_state[:], self._sup_out[:] = supervisor_arrays(
+                self.robot.m, self.robot.m - self.robot.n
+            )
 
     @property
     def N(self) -> np.ndarray | None:
@@ -958,8 +1051,21 @@ class FcnController:
         m, k = self.robot.m, self.robot.m - self.robot.n
         self._state[m * k + 1 :] = _f64(value, "beta", (k,))
 
+    @property
+    def supervisor_state(self) -> np.ndarray:
+        """The fault supervisor's state array (a copy; may be assigned)."""
+        return self._sup_state.copy()
+
+    @supervisor_state.setter
+    def supervisor_state(self, value: np.ndarray) -> None:
+        self._sup_state[:] = _f64(value, "supervisor_state", self._sup_state.shape)
+
     def step(
-        self, x_des: np.ndarray, f: np.ndarray, f_ref: float | None = None
+        self,
+        x_des: np.ndarray,
+        f: np.ndarray,
+        f_ref: float | None = None,
+        f_valid: bool = True,
     ) -> ControllerOutput:
         """One controller cycle: IK, Algorithm 1, Algorithm 2, PID, Eq. 19 offsets.
 
@@ -969,11 +1075,18 @@ class FcnController:
             z, a and b must be 0 (ValueError otherwise, naming the element).
         f : measured cable forces (m,), N.
         f_ref : force level for this cycle, N (default: the controller's).
+        f_valid : False if f is not a new measurement of this cycle (a lost or late frame).
 
         Returns
         -------
         ControllerOutput
-            l_cmd (m,) m, alpha and beta (m - n,) N, p, f_mean N, |alpha| and |beta| N.
+            l_cmd (m,) m, alpha and beta (m - n,) N, p, f_mean N, |alpha| and |beta| N, and
+            the supervisor's outputs.
+
+        Raises
+        ------
+        FaultError
+            On a fault with ``on_fault = "error"`` (naming the cause and the cable).
         """
         if f_ref is not None:
             self._par[0] = f_ref
@@ -1000,7 +1113,17 @@ class FcnController:
             pid._gains,
             pid._state,
             out,
+            bool(f_valid),
+            self._sup_par,
+            self._sup_state,
+            self._sup_out,
         )
+        so = self._sup_out
+        if status == FAULT_STATUS:
+            raise FaultError(
+                f"fault {cause_names(int(so[6]))} on cable {int(so[5])} with on_fault = "
+                f"'error' (measured f[{int(so[5])}] = {float(f[int(so[5]) - 1])!r} N)"
+            )
         if status != IK_OK:
             raise ik_error(status)
         return ControllerOutput(
@@ -1011,4 +1134,11 @@ class FcnController:
             float(out[-3]),
             float(out[-2]),
             float(out[-1]),
+            int(so[0]),
+            int(so[1]),
+            bool(so[2]),
+            bool(so[3]),
+            int(so[4]),
+            int(so[5]),
+            int(so[6]),
         )

@@ -33,11 +33,13 @@ from typing import Any
 
 import numpy as np
 from pythonfmu import DefaultExperiment
+from pythonfmu.enums import Fmi2Status
 
 from cdpr import RobotFileError, check_model, inverse_kinematics, load_robot
 from cdpr.forces import home_pretension, violation_p
 from fcn_fmu.algorithm import PAPER_GAINS, T_F_DEFAULT, locked_coordinates_error
 from fcn_fmu.algorithm import FcnController as FcnAlgorithm
+from fcn_fmu.supervisor import SUPERVISOR_PARAMETERS, SupervisorParams, transition_message
 from fmu_common import FmuSlave, built_robot
 
 POSE_UNITS = ("m", "m", "m", "rad", "rad", "rad")
@@ -57,6 +59,10 @@ class FcnController(FmuSlave):
         "f_mean": ("f",),
         "alpha_norm": (),
         "beta_norm": (),
+        "fault": (),
+        "fault_cable": (),
+        "fcn_active": ("enable_fcn",),
+        "limited": (),
     }
 
     def __init__(self, **kwargs: Any) -> None:
@@ -116,6 +122,16 @@ class FcnController(FmuSlave):
         self.add_parameter(
             "T_f", T_F_DEFAULT, unit="s", description="PID derivative filter time constant"
         )
+        # the fault supervisor (fcn_fmu.supervisor, docs/faults.md), after T_f for the same reason
+        l_home = inverse_kinematics(robot, robot.spatial_pose(robot.home), "pulley").l
+        sup = SupervisorParams.defaults(robot, l_home)
+        for name, unit, description in SUPERVISOR_PARAMETERS:
+            self.add_parameter(name, getattr(sup, name), unit=unit, description=description)
+        self.add_input("f_valid", True, description="false: f is no new measurement (lost frame)")
+        self.add_output("fault", 0, description="fault causes: 1 range, 2 frozen, 4 jump, 8 lost")
+        self.add_output("fault_cable", 0, description="first cable at fault (1-based), 0 if none")
+        self.add_output("fcn_active", True, description="true while FCN corrects the forces")
+        self.add_output("limited", False, description="true while a limit of Delta l acts")
         self.algorithm: FcnAlgorithm | None = None
         self._robot: tuple[str, Any] | None = None  # (robot_file, its robot)
         self._ik: tuple[tuple, np.ndarray] | None = None  # (robot_file, kinematics, x_des), l
@@ -154,6 +170,9 @@ class FcnController(FmuSlave):
         self.alpha[:] = 0.0
         self.beta[:] = 0.0
         self.alpha_norm = self.beta_norm = 0.0
+        self.fault = self.fault_cable = 0
+        self.fcn_active = bool(self.enable_fcn)
+        self.limited = False
         self.p = float(violation_p(self.f, self.f_min, self.f_max, self.p_scale))
         self.f_mean = float(np.mean(self.f))
 
@@ -180,6 +199,9 @@ class FcnController(FmuSlave):
             k_c=self.k_c,
             sample_time=self.sample_time,
             T_f=float(self.T_f),
+            supervisor=SupervisorParams(
+                **{name: getattr(self, name) for name, _, _ in SUPERVISOR_PARAMETERS}
+            ),
         )
         self.initial_outputs()
 
@@ -188,9 +210,18 @@ class FcnController(FmuSlave):
         if self.algorithm is None:
             raise RuntimeError("fmi2DoStep before fmi2ExitInitializationMode")
         cycles = self.check_sample_time(step_size)
-        for _ in range(cycles):
-            out = self.algorithm.step(self.x_des, self.f, self.f_ref)
+        for j in range(cycles):
+            out = self.algorithm.step(self.x_des, self.f, self.f_ref, bool(self.f_valid))
+            if out.event:
+                self.log(
+                    transition_message(out, current_time + (j + 1) * self.sample_time, self.f),
+                    Fmi2Status.warning if out.event in (1, 2) else Fmi2Status.ok,
+                )
         self.l_cmd[:] = out.l_cmd
+        self.fault = out.fault
+        self.fault_cable = out.fault_cable
+        self.fcn_active = out.fcn_active
+        self.limited = out.limited
         self.alpha[:] = out.alpha
         self.beta[:] = out.beta
         self.p = out.p
@@ -205,11 +236,29 @@ class FcnController(FmuSlave):
         if a is None:
             return None
         pid = a.pid
-        return (a.N, a.beta, a.f_ref, pid.integral, pid.derivative, pid.previous, pid.T_f)
+        return (
+            a.N,
+            a.beta,
+            a.f_ref,
+            pid.integral,
+            pid.derivative,
+            pid.previous,
+            pid.T_f,
+            a.supervisor_state,
+        )
 
     def set_internal_state(self, state: Any) -> None:
         """Restore what :meth:`get_internal_state` saved."""
         if state is None or self.algorithm is None:
             return
         a = self.algorithm
-        (a.N, a.beta, a.f_ref, a.pid.integral, a.pid.derivative, a.pid.previous, a.pid.T_f) = state
+        (
+            a.N,
+            a.beta,
+            a.f_ref,
+            a.pid.integral,
+            a.pid.derivative,
+            a.pid.previous,
+            a.pid.T_f,
+            a.supervisor_state,
+        ) = state

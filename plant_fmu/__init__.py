@@ -10,12 +10,15 @@ from .errors import (
     PlantStateError,
     PlantStepRejected,
 )
+from .faults import FAULT_TYPES, PlantFault
 from .model import CdprPlant
 from .params import FORCE_MODE, POSITION_MODE, DriveParams, ModelErrors, SensorParams
 from .presets import LOOP_PRESETS, PRESETS, loop_preset, preset_errors
 
 __all__ = [
     "CdprPlant",
+    "PlantFault",
+    "FAULT_TYPES",
     "DriveParams",
     "ModelErrors",
     "SensorParams",

@@ -40,6 +40,7 @@ __all__ = [
     "GAMMA",
     "PAR",
     "PAR_OFF",
+    "PAR_BREAK",
     "IP",
     "STATUS",
     "wk_offsets",
@@ -117,7 +118,12 @@ plane's reaction takes the locked components of the wrench, e.g. the weight of a
 robot). par[PAR_MBI] then holds the inverse of the free-free block of the body-frame mass matrix
 padded with zeros (CdprPlant._mass_props), the derivative's and the W solve's locked components
 are set to 0, and W's 6 x 6 system has identity rows and columns for them."""
-PAR_OFF = PAR_LOCK + 1
+PAR_BREAK = PAR_LOCK + 1
+"""par[PAR_BREAK]: the 0-based index of a broken cable (:mod:`plant_fmu.faults`, ``break``), or
+-1.0 (the default, no cable broken). :func:`cable_forces_kernel` gives the broken cable force 0
+and an unclipped force of -inf: slack everywhere (also in W, which then has no stiffness of it),
+its winch unloaded. CdprPlant sets it at the start of the step at which the cable breaks."""
+PAR_OFF = PAR_LOCK + 2
 """par[PAR_OFF:][:m] the unstrained-length offset delta_cal + e_zero (m), then m sensor biases
 (N), then n_y reciprocal error tolerances of the step rejection."""
 
@@ -267,10 +273,11 @@ def geometry_kernel(geo: np.ndarray, pulley: bool, y: np.ndarray, G: tuple) -> i
 def cable_forces_kernel(par: np.ndarray, y: np.ndarray, G: tuple, fd: np.ndarray) -> None:
     """Eq. 7 at y with the geometry G, into fd (4, m) = [f; unclipped f; L0; elongation rate]:
     f = max(0, k_c (l - L0) / L0 + eta (dl/dt - r_w dtheta/dt) / L0), dl/dt = -A [v; omega],
-    L0 = r_w theta."""
+    L0 = r_w theta; a broken cable (:data:`PAR_BREAK`) has f = 0 and unclipped f = -inf."""
     AT, l = G[1], G[2]
     m = l.shape[0]
     rw, k, eta = par[_RW], par[_K], par[_ETA]
+    broken = int(par[PAR_BREAK])
     for i in range(m):
         L0 = rw * y[12 + i]
         e = 0.0
@@ -278,6 +285,8 @@ def cable_forces_kernel(par: np.ndarray, y: np.ndarray, G: tuple, fd: np.ndarray
             e += y[6 + j] * AT[j, i]
         e = -(e + rw * y[12 + m + i])
         fr = ((l[i] - L0) * k + eta * e) / L0
+        if i == broken:  # a broken cable (PAR_BREAK): no force, slack
+            fr = -math.inf
         fd[0, i] = 0.0 if fr < 0.0 else fr  # NaN stays NaN
         fd[1, i] = fr
         fd[2, i] = L0

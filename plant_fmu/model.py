@@ -143,6 +143,7 @@ from .errors import (
     PlantStateError,
     PlantStepRejected,
 )
+from .faults import TIME_TOLERANCE, PlantFault, apply_sensor_fault
 from .params import (
     FORCE_MODE,
     POSITION_MODE,
@@ -168,6 +169,28 @@ def _u128_to_floats(v: int) -> list[float]:
 
 def _floats_to_u128(x: np.ndarray) -> int:
     return sum(int(x[i]) << (32 * i) for i in range(4))
+
+
+def _rng_floats(rng: np.random.Generator) -> list[float]:
+    """A PCG64 generator's state as 10 exact floats (get_state)."""
+    st = rng.bit_generator.state
+    return (
+        _u128_to_floats(st["state"]["state"])
+        + _u128_to_floats(st["state"]["inc"])
+        + [float(st["has_uint32"]), float(st["uinteger"])]
+    )
+
+
+def _rng_of(rs: np.ndarray) -> np.random.Generator:
+    """The PCG64 generator of 10 floats from :func:`_rng_floats`."""
+    bg = np.random.PCG64()
+    bg.state = {
+        "bit_generator": "PCG64",
+        "state": {"state": _floats_to_u128(rs[0:4]), "inc": _floats_to_u128(rs[4:8])},
+        "has_uint32": int(rs[8]),
+        "uinteger": int(rs[9]),
+    }
+    return np.random.Generator(bg)
 
 
 class _Geometry(NamedTuple):
@@ -205,6 +228,9 @@ class CdprPlant:
     kinematics : "pulley" (default) or "point", used for the true plant and the calibration.
     internal_step : maximum internal (ROS2) step, s; each step(dt) uses ceil(dt / internal_step)
         equal substeps.
+    fault : an injected fault (:class:`plant_fmu.faults.PlantFault`: a sensor that misreads, or
+        a cable that breaks); None or type "none" (the default): none, and the plant is
+        bit-identical to one without this argument.
 
     Inputs (attributes, validated on assignment and at each step): ``l_cmd`` (m,) m,
     ``f_cmd`` (m,) N, ``payload_mass`` kg, ``payload_offset`` (3,) m in K_p, ``w_ext`` (6,)
@@ -233,6 +259,7 @@ class CdprPlant:
         kinematics: str = "pulley",
         internal_step: float = 5.0e-4,
         loop: str | None = None,
+        fault: PlantFault | None = None,
     ) -> None:
         self.robot = robot = robot if robot is not None else ipanema_mini()
         if kinematics not in KINEMATIC_MODELS:
@@ -265,6 +292,11 @@ class CdprPlant:
         self.calib = calibration(base, kinematics)
         m = self.m = robot.m
         self.n_y = 12 + 3 * m
+        if fault is not None and not isinstance(fault, PlantFault):
+            raise PlantParameterError(f"parameter 'fault' must be a PlantFault, got {fault!r}")
+        self.fault = (fault if fault is not None else PlantFault()).validated(m)
+        self._sensor_fault = self.fault.is_sensor
+        self._break_cable = self.fault.index if self.fault.type == "break" else -1
 
         self.planar = robot.motion == "planar"
         x0 = np.zeros(6) if x0 is None else np.asarray(x0, dtype=float)
@@ -338,6 +370,7 @@ class CdprPlant:
             # the frame box bounds x and y only
             par[P["lo_z"]], par[P["hi_z"]] = -math.inf, math.inf
             par[K.PAR_LOCK] = 1.0
+        par[K.PAR_BREAK] = -1.0  # no broken cable (set by _sync_break)
         par[K.PAR_OFF : K.PAR_OFF + m] = self._off
         par[K.PAR_OFF + m : K.PAR_OFF + 2 * m] = np.broadcast_to(
             np.asarray(self.sensor.bias, float), (m,)
@@ -360,7 +393,7 @@ class CdprPlant:
         self._n_cmdq = nc * 2 * m + 1
         self._n_sens = sum(n for _, n in self._sens_sizes)
         L = self._layout = self.state_layout()
-        st = self._st = np.zeros(L["sensor_chain"].stop)
+        st = self._st = np.zeros(L["fault"].stop)
         self._l_prev = st[L["l_prev"]]
         self._f_meas = st[L["f_meas"]]
         self._l_cmd = st[L["l_cmd"]]
@@ -371,6 +404,7 @@ class CdprPlant:
         self._cmdq = st[L["cmd_queue"]]
         self._cmd_ring = self._cmdq[:-1].reshape(nc, 2 * m)
         self._sens = st[L["sensor_chain"]]
+        self._fault_st = st[L["fault"]]
         self._sv: dict[str, np.ndarray] = {}
         i = 0
         for name, n in self._sens_sizes:
@@ -604,6 +638,8 @@ class CdprPlant:
         dt = float(dt)
         if self._lp_on and dt != self._lp_block[8]:
             self._set_lowpass(dt)
+        if self._break_cable >= 0:
+            self._sync_break(self.fault.broken_at(float(self._st[0])))
         noise = self._noise_on
         args = (self._par, self._ip, self._kin, self._st, self._wk, dt, self._noise0, not noise)
         status = K.step_kernel(*args)
@@ -615,6 +651,31 @@ class CdprPlant:
         if noise:
             z = self._rng.standard_normal(self.m)
             K.sensor_kernel(self._par, self._ip, self._st, self._wk, dt, z, True)
+        if self._sensor_fault:
+            self._apply_sensor_fault()
+
+    # ---------------------------------------------------------------- faults
+    def _sync_break(self, broken: bool) -> None:
+        """The broken-cable flag of the kernels (:data:`plant_fmu.kernels.PAR_BREAK`) for
+        ``broken``; when it changes, the forces of the current state are recomputed (the next
+        step starts from them)."""
+        flag = float(self._break_cable) if broken else -1.0
+        if self._par[K.PAR_BREAK] != flag:
+            self._par[K.PAR_BREAK] = flag
+            self._refresh()
+
+    def _apply_sensor_fault(self) -> None:
+        """The faulty reading of the output at the current time replaces the normal one in ``f``
+        (and g_xyz, Eq. 22, from it): plant_fmu.faults."""
+        fault = self.fault
+        t = float(self._st[0])
+        if not fault.sensor_active_at(t):
+            return
+        i = fault.index
+        self._f_meas[i] = apply_sensor_fault(
+            fault, t, float(self._f_meas[i]), self._fault_st[0:1], self._fault_rng
+        )
+        K._outputs(self._ip, self._st, self._wk)
 
     def _step_error(self, status: int) -> Exception:
         """The exception for a failed step's status (details in the info block)."""
@@ -717,6 +778,8 @@ class CdprPlant:
             l_cmd = inverse_kinematics(self.robot, self.x0, self.kinematics).l
         self.l_cmd = l_cmd
         self._mass_props()
+        if self._break_cable >= 0:
+            self._par[K.PAR_BREAK] = -1.0  # the intact plant rests; a step breaks the cable
         dr = self.drive
         rw = self._rw
         th_ref = (self._l_cmd + self._off) / rw
@@ -764,6 +827,10 @@ class CdprPlant:
         self._refresh()
         self._fill_chains()
         self._refresh()  # outputs with the settled sensor chain
+        if self._sensor_fault:
+            self._fault_st[0] = np.nan  # nothing stuck yet
+            self._fault_rng = np.random.Generator(np.random.PCG64(self.fault.seed))
+            self._apply_sensor_fault()  # the reading at t = 0
         self.begin_interval(self.robot.cycle_time)
 
     def _refresh(self) -> None:
@@ -809,6 +876,7 @@ class CdprPlant:
             ("rng", 10),
             ("cmd_queue", self._n_cmdq),
             ("sensor_chain", self._n_sens),
+            ("fault", 11 if self._sensor_fault else 0),  # stuck reading, fault RNG (10)
         ]
         out, i = {}, 0
         for name, n in names:
@@ -820,14 +888,14 @@ class CdprPlant:
     def get_state(self) -> np.ndarray:
         """The full internal state as one float64 array (layout: :meth:`state_layout`): time,
         integrator states y, drive setpoint memory l_prev, sensor filter output, inputs, and the
-        PCG64 noise generator state (128-bit words split into exact 32-bit chunks)."""
-        st = self._rng.bit_generator.state
+        PCG64 noise generator state (128-bit words split into exact 32-bit chunks); with a sensor
+        fault (:mod:`plant_fmu.faults`) also its stuck reading and its generator."""
         out = self._st.copy()
-        out[self._layout["rng"]] = (
-            _u128_to_floats(st["state"]["state"])
-            + _u128_to_floats(st["state"]["inc"])
-            + [float(st["has_uint32"]), float(st["uinteger"])]
-        )
+        out[self._layout["rng"]] = _rng_floats(self._rng)
+        if self._sensor_fault:
+            out[self._layout["fault"].start + 1 : self._layout["fault"].stop] = _rng_floats(
+                self._fault_rng
+            )
         return out
 
     def set_state(self, state: np.ndarray) -> None:
@@ -836,22 +904,21 @@ class CdprPlant:
         L = self._layout
         if state.shape != self._st.shape:
             raise PlantInputError(
-                f"set_state: state must have shape ({L['sensor_chain'].stop},), got {state.shape}"
+                f"set_state: state must have shape ({L['fault'].stop},), got {state.shape}"
             )
         if self.planar:
             y = state[1 : 1 + self.n_y]
             check_locked(self.robot, y[0:6], "set_state: pose", PlantInputError)
             check_locked(self.robot, y[6:12], "set_state: twist [v; omega]", PlantInputError)
         self._st[:] = state
-        rs = state[L["rng"]]
-        bg = np.random.PCG64()
-        bg.state = {
-            "bit_generator": "PCG64",
-            "state": {"state": _floats_to_u128(rs[0:4]), "inc": _floats_to_u128(rs[4:8])},
-            "has_uint32": int(rs[8]),
-            "uinteger": int(rs[9]),
-        }
-        self._rng = np.random.Generator(bg)
+        self._rng = _rng_of(state[L["rng"]])
+        if self._sensor_fault:
+            self._fault_rng = _rng_of(state[L["fault"].start + 1 : L["fault"].stop])
+        if self._break_cable >= 0:
+            # broken after a step that started at or after t_start, i.e. strictly after it
+            self._par[K.PAR_BREAK] = -1.0
+            if self.fault.broken_at(float(state[0]) - 2.0 * TIME_TOLERANCE):
+                self._par[K.PAR_BREAK] = float(self._break_cable)
         self._mass_props()
         self._refresh()
 
@@ -894,6 +961,12 @@ class CdprPlant:
     def f_true(self) -> np.ndarray:
         """True cable forces (Eq. 7), N."""
         return self._f_true.copy()
+
+    @property
+    def f_true_view(self) -> np.ndarray:
+        """A live view of the true cable forces, kept up to date like :meth:`output_views`'
+        (for a host that reads them every step). Do not write into it."""
+        return self._f_true
 
     @property
     def l(self) -> np.ndarray:  # noqa: E743 - the paper's symbol

@@ -18,7 +18,12 @@ value references of the variables above stay as they were) the loop dynamics: ``
 :data:`plant_fmu.presets.LOOP_PRESETS`) and the actuation and measurement chain parameters
 ``drive_delay_cycles``, ``drive_kp``, ``drive_kv``, ``drive_ki``, ``drive_velocity_ff``,
 ``drive_stiffness_ratio``, ``sensor_average_cycles``, ``sensor_lowpass_hz``,
-``sensor_lowpass_zeta``, ``sensor_delay_cycles`` (docs/plant.md).
+``sensor_lowpass_zeta``, ``sensor_delay_cycles`` (docs/plant.md); after those (issue 22) the
+injected fault (:class:`plant_fmu.PlantFault`, docs/plant.md "Fault injection"): ``fault_type``
+("none", "stuck", "dead", "offset", "drift", "noisy", "saturate", "break"), ``fault_cable``
+(1-based), ``fault_t_start`` (s), ``fault_t_end`` (s, 1e30: never), ``fault_value`` (N, N/s for
+"drift") and ``fault_seed``. The model applies it; a bad value fails the initialization with an
+error naming the parameter.
 
 Drive and sensor parameters: the base set is the ``loop_dynamics`` preset, or the robot file's
 tables; a parameter of this FMU replaces its field when it differs from its start value (the
@@ -61,6 +66,7 @@ from fmu_common import FmuSlave, StepRejected, built_robot, check_finite
 from plant_fmu import CdprPlant as PlantModel
 from plant_fmu import DriveParams, PlantInputError, PlantStateError, PlantStepRejected, SensorParams
 from plant_fmu.config import drive_from_robot, errors_from_robot, sensor_from_robot
+from plant_fmu.faults import NEVER, PlantFault
 from plant_fmu.presets import loop_preset, preset_errors
 
 POSE_UNITS = ("m", "m", "m", "rad", "rad", "rad")
@@ -109,8 +115,26 @@ _EQUILIBRIUM = (
     "loop_dynamics",
     "drive_stiffness_ratio",
 )
-# the force sensor's bias and noise act on the measured f only
-_MEASURED_F = (*_EQUILIBRIUM, "sensor_bias", "sensor_noise_std", "sensor_seed")
+# FMU parameter -> PlantFault field (issue 22; registered after everything else)
+_FAULT_PARAMETERS = {
+    "fault_type": ("type", None, "injected fault: none, stuck, dead, offset, drift, noisy, "
+                   "saturate, break"),
+    "fault_cable": ("cable", None, "the faulty sensor's or broken cable's number, 1..m"),
+    "fault_t_start": ("t_start", "s", "time the fault starts"),
+    "fault_t_end": ("t_end", "s", "time a sensor fault clears (1e30: never)"),
+    "fault_value": ("value", None, "N: offset, saturate reading, noisy std; N/s: drift"),
+    "fault_seed": ("seed", None, "seed of the noisy fault's generator"),
+}  # fmt: skip
+_FAULT_STARTS = {"fault_type": "none", "fault_cable": 1, "fault_t_start": 0.0}
+_FAULT_STARTS |= {"fault_t_end": NEVER, "fault_value": 0.0, "fault_seed": 0}
+# the force sensor's bias and noise and a sensor fault at t = 0 act on the measured f only
+_MEASURED_F = (
+    *_EQUILIBRIUM,
+    "sensor_bias",
+    "sensor_noise_std",
+    "sensor_seed",
+    *_FAULT_PARAMETERS,
+)
 _INPUTS = ("l_cmd", "f_cmd", "payload_mass", "payload_offset", "w_ext")
 
 
@@ -126,6 +150,7 @@ class CdprPlant(FmuSlave):
         "v": (),
         "omega": (),
         "g_xyz": _EQUILIBRIUM,
+        "f_true": _EQUILIBRIUM,
     }
 
     description = "CDPR plant: Newton-Euler platform, Kelvin-Voigt cables, servo winches"
@@ -207,6 +232,13 @@ class CdprPlant(FmuSlave):
         for default, params in ((_DRIVE, _DRIVE_PARAMETERS), (_SENSOR, _SENSOR_PARAMETERS)):
             for name, (field, unit, text) in params.items():
                 self.add_parameter(name, getattr(default, field), unit=unit, description=text)
+        # the injected fault (issue 22), after all of the above for the same reason
+        for name, (_, unit, text) in _FAULT_PARAMETERS.items():
+            self.add_parameter(name, _FAULT_STARTS[name], unit=unit, description=text)
+        # the true forces beside the measured f (a sensor fault changes only f), after the above
+        self.add_vector_output(
+            "f_true", np.zeros(m), unit="N", description="true cable forces (Eq. 7), unmeasured"
+        )
         self.model: PlantModel | None = None
         # Initialization Mode: (parameter key, model) and the key of the inputs it rests for
         self._built: tuple[tuple, PlantModel] | None = None
@@ -231,6 +263,7 @@ class CdprPlant(FmuSlave):
         model = self._equilibrium()
         for name, view in model.output_views().items():
             getattr(self, name)[:] = view
+        self.f_true[:] = model.f_true
 
     def _equilibrium(self) -> PlantModel:
         """The model for the present parameters, at rest for the present inputs: rebuilt only
@@ -280,6 +313,9 @@ class CdprPlant(FmuSlave):
             sensor=sensor,
             kinematics=self.kinematics,
             internal_step=self.internal_step,
+            fault=PlantFault(
+                **{field: getattr(self, name) for name, (field, _, _) in _FAULT_PARAMETERS.items()}
+            ),
         )
         model.actuation = int(self.actuation)
         return model
@@ -324,6 +360,10 @@ class CdprPlant(FmuSlave):
         starts, i = {}, 0
         for name, view in model.output_views().items():  # consecutive in the output block
             starts[name], i = i, i + view.size
+        self.f_true = model.f_true_view
+        # f_true lies outside the output block: gathered from the two concatenated
+        starts["f_true"] = i
+        self._block_size = i
         self._outputs_at = {}
         for vr, var in self.vars.items():
             name, _, index = var.name.partition("[")
@@ -345,7 +385,10 @@ class CdprPlant(FmuSlave):
                 self._gets[tuple(vrs)] = idx
         if idx is None:
             return super().get_real(vrs)
-        return self.model.output_block()[idx].tolist()
+        block = self.model.output_block()
+        if idx.size and idx.max() >= self._block_size:  # f_true asked for too
+            block = np.concatenate((block, self.f_true))
+        return block[idx].tolist()
 
     def step(self, current_time: float, step_size: float) -> None:
         """Advance the model by one communication step with the current inputs."""

@@ -3,9 +3,12 @@
 :func:`measure_native_step` returns the bench keys
 
 ``fcn_native_step_us``
-    median wall time of one ``fcn_cycle`` (IK, Algorithm 1, Algorithm 2, PID, Eq. 19) in a C
-    timing loop (fcn_fmu/native/tools/fcn_driver.c, ``time``), pulley model, along a motion
-    with forces that make p > 1 half of the time. The issue's target is <= 2 us.
+    median wall time of one ``fcn_cycle`` (IK, Algorithm 1, Algorithm 2, the fault supervisor,
+    PID, Eq. 19 and its limits) in a C timing loop (fcn_fmu/native/tools/fcn_driver.c,
+    ``time``), pulley model, along a motion with forces that make p > 1 half of the time and
+    change smoothly (the fault supervisor sees no fault: the full cycle is timed). The issue's
+    target is
+    <= 2 us.
 ``fcn_native_fmu_step_us``
     median wall time of one communication step through fmpy's FMU2Slave: fmi2SetReal of the 15
     inputs, fmi2DoStep of one sample time, fmi2GetReal of the 16 outputs (ctypes overhead

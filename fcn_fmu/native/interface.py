@@ -12,8 +12,10 @@ into FcnController.fmu), and :func:`native_interface` appends what only the nati
   parameters after the Python interface's variables, with the robot file's values as start.
 
 The start values that the Python slave takes from the shipped IPAnema Mini (``f_min``,
-``f_max``, ``k_c``, ``sample_time``, ``f[i]``, ``f_ref``, the initial ``f_mean``) come from the
-robot file of the build; for the shipped robot they are the Python FMU's.
+``f_max``, ``k_c``, ``sample_time``, ``f[i]``, ``f_ref``, the initial ``f_mean``, and the fault
+supervisor's robot-dependent defaults ``f_plausible_max``, ``df_jump``, ``dl_max`` and
+``dl_rate_max``, :meth:`fcn_fmu.supervisor.SupervisorParams.defaults`) come from the robot file
+of the build; for the shipped robot they are the Python FMU's.
 
 From the resulting list, :func:`model_description` writes ``modelDescription.xml`` and
 :func:`config_header` / :func:`variables_header` write the C headers ``config.h`` (value
@@ -179,6 +181,23 @@ _SCALARS = {
     "f_mean": ("Real", "output"),
     "alpha_norm": ("Real", "output"),
     "beta_norm": ("Real", "output"),
+    # the fault supervisor (fcn_fmu/supervisor.py; fcn_core.c, fcn_fmi2.c)
+    "f_plausible_min": ("Real", "parameter"),
+    "f_plausible_max": ("Real", "parameter"),
+    "n_frozen": ("Integer", "parameter"),
+    "df_frozen": ("Real", "parameter"),
+    "df_jump": ("Real", "parameter"),
+    "n_lost": ("Integer", "parameter"),
+    "on_fault": ("String", "parameter"),
+    "t_fallback": ("Real", "parameter"),
+    "t_recover": ("Real", "parameter"),
+    "dl_max": ("Real", "parameter"),
+    "dl_rate_max": ("Real", "parameter"),
+    "f_valid": ("Boolean", "input"),
+    "fault": ("Integer", "output"),
+    "fault_cable": ("Integer", "output"),
+    "fcn_active": ("Boolean", "output"),
+    "limited": ("Boolean", "output"),
 }
 
 
@@ -194,6 +213,20 @@ def _vectors(m: int, n: int = N_DOF) -> dict[str, tuple[str, int]]:
     }
 
 
+def _supervisor_default(name: str) -> Callable[[Robot], float]:
+    """The robot's default of a supervisor parameter (SupervisorParams.defaults, with the home
+    lengths of the pulley model, as fcn_fmu.slave.FcnController takes them)."""
+
+    def start(robot: Robot) -> float:
+        from cdpr.kinematics import inverse_kinematics
+        from fcn_fmu.supervisor import SupervisorParams
+
+        l_home = inverse_kinematics(robot, robot.spatial_pose(robot.home), "pulley").l
+        return getattr(SupervisorParams.defaults(robot, l_home), name)
+
+    return start
+
+
 # Python start values that the native FMU takes from the robot file of the build
 _ROBOT_STARTS: dict[str, Callable[[Robot], float]] = {
     "f_min": lambda r: r.f_min,
@@ -201,6 +234,11 @@ _ROBOT_STARTS: dict[str, Callable[[Robot], float]] = {
     "k_c": lambda r: r.k_c,
     "sample_time": lambda r: r.cycle_time,
     "f_ref": lambda r: r.f_ref,
+    # the supervisor's robot-dependent defaults (force range, cable lengths and stiffness)
+    "f_plausible_max": _supervisor_default("f_plausible_max"),
+    "df_jump": _supervisor_default("df_jump"),
+    "dl_max": _supervisor_default("dl_max"),
+    "dl_rate_max": _supervisor_default("dl_rate_max"),
 }
 
 _ERROR_CODE_DESCRIPTION = (
@@ -547,8 +585,9 @@ def initial_dependencies(variables: list[Variable]) -> dict[str, list[str]]:
 
     Before the first cycle the FMU outputs (fcn_fmi2.c, fcn_initial_outputs) what
     FcnController.fmu does: l_cmd = the IK lengths of x_des (the PID is at rest, so
-    Delta l = 0), p = Eq. 12 and f_mean = Eq. 20 of the measured f, and alpha, beta and their
-    norms 0 (no cycle has run).
+    Delta l = 0), p = Eq. 12 and f_mean = Eq. 20 of the measured f, alpha, beta and their
+    norms 0 (no cycle has run), and the supervisor's: no fault (fault, fault_cable 0), not
+    limited, fcn_active = enable_fcn.
 
     l_cmd[i] depends on cable i's geometry only, and on every pulley_radius (the pulley model is
     used when any radius is > 0, cdpr.Robot.has_pulleys).
@@ -569,6 +608,7 @@ def initial_dependencies(variables: list[Variable]) -> dict[str, list[str]]:
         deps[name] = []
     deps["f_mean"] = f
     deps["p"] = [*f, "f_min", "f_max", "p_scale"]
+    deps.update(fault=[], fault_cable=[], limited=[], fcn_active=["enable_fcn"])
     outputs = [v.name for v in variables if v.causality == "output"]
     if sorted(deps) != sorted(outputs):
         raise NativeInterfaceError(
@@ -661,12 +701,18 @@ _C_CAUSALITIES = {"parameter": 0, "input": 1, "output": 2, "local": 3}
 
 
 def variables_header(variables: list[Variable]) -> str:
-    """variables.h: the variable table (name, type, causality, value after instantiation) by
-    value reference, and the start values of the non-Real parameters."""
+    """variables.h: the variable table (name, type, causality, value after instantiation: of a
+    Real, an Integer or a Boolean, 0/1) by value reference, and the start values of the String
+    parameters."""
+    from fcn_fmu.supervisor import ON_FAULT
+
     by_name = {v.name: v for v in variables}
     kinematics = by_name["kinematics"].start
     if kinematics not in ("point", "pulley"):
         raise NativeInterfaceError(f"kinematics start value {kinematics!r} is not point/pulley")
+    on_fault = by_name["on_fault"].start
+    if on_fault not in ON_FAULT:
+        raise NativeInterfaceError(f"on_fault start value {on_fault!r} is not one of {ON_FAULT}")
     if by_name["robot_file"].start != "":
         raise NativeInterfaceError("robot_file must start empty in the native FMU")
     lines = [
@@ -682,13 +728,18 @@ def variables_header(variables: list[Variable]) -> str:
         "    const char *name;",
         "    int type;      /* FCN_TYPE_* */",
         "    int causality; /* FCN_CAUSALITY_* */",
-        "    double start;  /* Real: the value after fmi2Instantiate */",
+        "    double start;  /* Real, Integer, Boolean (0/1): the value after fmi2Instantiate */",
         "} FcnVariable;",
         "",
         "static const FcnVariable FCN_VARIABLES[FCN_NUM_VARIABLES] = {",
     ]
     for var in variables:
-        start = _c_double(var.value) if var.type == "Real" else "0.0"
+        if var.type == "Real":
+            start = _c_double(var.value)
+        elif var.type in ("Integer", "Boolean"):
+            start = _c_double(float(int(var.value)))
+        else:
+            start = "0.0"
         lines.append(
             f"    {{{_c_string(var.name)}, FCN_TYPE_{var.type.upper()}, "
             f"FCN_CAUSALITY_{var.causality.upper()}, {start}}}, /* {var.vr} */"
@@ -698,6 +749,7 @@ def variables_header(variables: list[Variable]) -> str:
         "",
         f"#define FCN_START_ENABLE_FCN {1 if by_name['enable_fcn'].start else 0}",
         f"#define FCN_START_KINEMATICS FCN_KINEMATICS_{kinematics.upper()}",
+        f"#define FCN_START_ON_FAULT FCN_ON_FAULT_{on_fault.upper()}",
         "",
         "#endif /* FCN_VARIABLES_H */",
         "",

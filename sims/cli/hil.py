@@ -118,7 +118,17 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         emit(info, args.json, lambda r: f"serving {r['model']}{on} on {r['url']} ({r['mode']})")
         sys.stdout.flush()
 
-    run_server(fmu, args.bind, args.port, args.mode, ready=ready)
+    run_server(
+        fmu,
+        args.bind,
+        args.port,
+        args.mode,
+        ready=ready,
+        drop_rate=args.drop_rate,
+        delay_rate=args.delay_rate,
+        delay_s=args.delay_s,
+        seed=args.loss_seed,
+    )
     return 0
 
 
@@ -183,5 +193,30 @@ def register(sub: Any) -> None:
     hs.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
     hs.add_argument(
         "--json", action="store_true", help="print one JSON object (address, hash) when ready"
+    )
+    lossy = hs.add_argument_group("lossy mode (a bad link, for tests; docs/hil-protocol.md)")
+    lossy.add_argument(
+        "--drop-rate",
+        type=float,
+        default=0.0,
+        metavar="P",
+        help="drop each REPLY with probability P (0..1; default 0)",
+    )
+    lossy.add_argument(
+        "--delay-rate",
+        type=float,
+        default=0.0,
+        metavar="P",
+        help="else send it --delay-s late with probability P (default 0)",
+    )
+    lossy.add_argument(
+        "--delay-s", type=float, default=0.0, metavar="S", help="the delay, s (default 0)"
+    )
+    lossy.add_argument(
+        "--loss-seed",
+        type=int,
+        default=0,
+        metavar="N",
+        help="seed of the drop/delay decisions (default 0)",
     )
     hs.set_defaults(func=_cmd_serve)

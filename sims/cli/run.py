@@ -306,6 +306,64 @@ def _add_trajectory(rs: Any) -> None:
     t.set_defaults(func=_cmd_run)
 
 
+def _cmd_faults(args: argparse.Namespace) -> int:
+    from sims.experiments import scenarios
+    from sims.experiments.faults import FAULTS, POSITIONS, faults_table, run_faults
+
+    args.position = args.position or list(POSITIONS)
+    args.fault = args.fault or list(FAULTS)
+    robot = robot_from(args.robot)
+    for point in args.position:  # an unknown name: ValueError listing the robot's points
+        scenarios.pose_of(point, robot)
+    if not 1 <= args.cable <= robot.m:
+        raise ValueError(f"--cable must be 1..{robot.m} (robot {robot.name!r}), got {args.cable}")
+    log = (lambda msg: print(msg, file=sys.stderr)) if args.json else print
+    result = run_faults(
+        _settings(args, robot),
+        positions=tuple(args.position),
+        faults=tuple(args.fault),
+        cable=args.cable,
+        out_dir=Path(args.out) if args.out else None,
+        log=log,
+    )
+    emit(result, args.json, faults_table)
+    return 0
+
+
+def _add_faults(rs: Any) -> None:
+    """``run faults`` (issue 22, docs/faults.md)."""
+    from sims.experiments.faults import DEFAULT_CABLE, FAULTS, POSITIONS
+
+    q = rs.add_parser(
+        "faults",
+        help="inject each sensor fault and a broken cable at r0 and r1, under FCN and IK",
+        description="Hold the pose, inject the fault at 2 s on one cable (a sensor fault lasts "
+        "0.5 s, a broken cable stays broken), under FCN and, for comparison, IK. JSON: "
+        '{"faults": [...]}, one object per fault and position with the keys fault, position, '
+        "detected, detect_s, f_max, f_max_ik, disp_mm, disp_ik_mm, fell_back, recovered (and "
+        "more: docs/faults.md).",
+    )
+    q.add_argument(
+        "--position",
+        type=_point,
+        action="append",
+        metavar="NAME|X,Y,Z",
+        help=f"a named point or x,y,z in m (repeatable; default {', '.join(POSITIONS)})",
+    )
+    q.add_argument(
+        "--fault",
+        action="append",
+        choices=FAULTS,
+        help="a fault to inject (repeatable; default all)",
+    )
+    q.add_argument(
+        "--cable", type=int, default=DEFAULT_CABLE, help="the cable at fault (1-based)"
+    )
+    q.add_argument("--out", metavar="DIR", help="write each run's CSV here")
+    _common_options(q)
+    q.set_defaults(func=_cmd_faults, position=None, fault=None)
+
+
 def _add_reproduce(sub: Any) -> None:
     """``reproduce``: the whole Section 4."""
     rp = sub.add_parser(
@@ -339,4 +397,5 @@ def register(sub: Any) -> None:
     rs = r.add_subparsers(dest="experiment", required=True, metavar="EXPERIMENT")
     _add_disturbance(rs)
     _add_trajectory(rs)
+    _add_faults(rs)
     _add_reproduce(sub)

@@ -36,10 +36,12 @@ import numpy as np
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import (
     FMU2Slave,
+    fmi2Boolean,
     fmi2CallbackAllocateMemoryTYPE,
     fmi2CallbackFreeMemoryTYPE,
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
+    fmi2Integer,
     fmi2Real,
     fmi2ValueReference,
 )
@@ -271,23 +273,44 @@ class InstancePool:
         self.close()
 
 
-class _RealBlock:
-    """Reals of one component read or written in one FMI call through preallocated arrays."""
+_TYPE_BUFFERS = {"Real": fmi2Real, "Integer": fmi2Integer, "Boolean": fmi2Boolean}
 
-    def __init__(self, inst: _Instance, names: list[str]):
-        vrs = []
-        for n in names:
-            v = inst.variable(n)
-            if v.type != "Real":
-                raise MasterError(f"{inst.name}.{n} is {v.type}; only Real variables are routed")
-            vrs.append(v.valueReference)
+
+class _Block:
+    """Variables of one type of one component read or written in one FMI call through
+    preallocated arrays (Real, Integer or Boolean; ``values`` is a numpy view of the buffer)."""
+
+    def __init__(self, inst: _Instance, names: list[str], kind: str):
+        vrs = [inst.variable(n).valueReference for n in names]
+        self.kind = kind
         self.n = len(vrs)
         self.vr = (fmi2ValueReference * self.n)(*vrs)
-        self.buf = (fmi2Real * self.n)()
+        self.buf = (_TYPE_BUFFERS[kind] * self.n)()
         self.values = np.ctypeslib.as_array(self.buf)
         self.component = inst.slave.component
-        self.get = inst.slave._functions["fmi2GetReal"]
-        self.set = inst.slave._functions["fmi2SetReal"]
+        self.get_name, self.set_name = f"fmi2Get{kind}", f"fmi2Set{kind}"
+        self.get = inst.slave._functions[self.get_name]
+        self.set = inst.slave._functions[self.set_name]
+
+
+def _blocks(inst: _Instance, names: list[str]) -> tuple[list[_Block], dict[str, tuple]]:
+    """One :class:`_Block` per variable type of ``names`` (Real first) and, for each name, its
+    (values array, index)."""
+    by_kind: dict[str, list[str]] = {}
+    for n in names:
+        kind = inst.variable(n).type
+        if kind not in _TYPE_BUFFERS:
+            raise MasterError(
+                f"{inst.name}.{n} is {kind}; only Real, Integer and Boolean variables are routed"
+            )
+        by_kind.setdefault(kind, []).append(n)
+    blocks, where = [], {}
+    for kind in sorted(by_kind, key=list(_TYPE_BUFFERS).index):
+        blk = _Block(inst, by_kind[kind], kind)
+        blocks.append(blk)
+        for j, n in enumerate(by_kind[kind]):
+            where[n] = (blk.values, j)
+    return blocks, where
 
 
 def simulate(
@@ -302,18 +325,22 @@ def simulate(
     progress: bool | None = None,
     log: Callable[[str], None] | None = None,
     pool: InstancePool | None = None,
+    record_also: list[str] | None = None,
 ) -> Result:
     """Run the system from t = 0 to ``stop_time`` at a fixed communication step.
 
     parameters: overrides ``{"Component.variable": value}`` applied after the .ssd's bindings.
     inputs: external signals ``{"Component.input": f(t)}`` set at each communication point (for
         inputs no connection drives, e.g. a payload schedule).
-    record: the Real variables ``"Component.variable"`` to record (default: every output of
-        every component, i.e. every connected signal at its source, plus the external inputs).
+    record: the variables ``"Component.variable"`` to record, Real, Integer or Boolean (as
+        numbers; default: every Real output of every component, i.e. every connected signal at
+        its source, plus the external inputs).
     progress: show a progress bar (default: when the run has more than 5,000 steps).
     log: called with every message an FMU logs, as ``"[instance] text"``.
     pool: take the instances from this :class:`InstancePool` and give them back (reset) at the
         end, for studies of many runs; default: instantiate for this run and free at the end.
+    record_also: variables recorded after those of ``record`` (or of its default), any of the
+        three types, e.g. a controller's Integer and Boolean diagnostics.
 
     Raises :class:`MasterError` for a system that cannot run and for a component that fails:
     the message names the component, the FMI call, the time and the first line of each of the
@@ -329,7 +356,7 @@ def simulate(
     with pool._session(run.logger) as taken:
         run.instantiate(pool, taken)
         run.set_parameters(parameters or {})
-        wiring = _Wiring(spec, run.instances, dict(inputs or {}), record)
+        wiring = _Wiring(spec, run.instances, dict(inputs or {}), record, record_also)
         run.initialize(wiring)
         data = run.loop(wiring, n_steps, step_size, progress)
         run.terminate(n_steps * step_size)
@@ -360,11 +387,12 @@ def _first_line(text: str) -> str:
 
 
 class _Wiring:
-    """Which Reals of which component are read and written, how they are routed and recorded.
+    """Which variables of which component are read and written, how they are routed and
+    recorded.
 
-    One :class:`_RealBlock` per (component, role): ``outs`` read after each step, ``ins``
-    written before it. ``routes`` copy an output value to an input value; ``ext`` are the
-    external input functions with their (key, component, index in the input block).
+    Per component, one :class:`_Block` per variable type and role: ``outs`` read after each
+    step, ``ins`` written before it. ``routes`` copy an output value to an input value; ``ext``
+    are the external input functions with their (key, component, values array, index).
     """
 
     def __init__(
@@ -373,43 +401,61 @@ class _Wiring:
         instances: dict[str, _Instance],
         ext: dict[str, Callable[[float], float]],
         record: list[str] | None,
+        record_also: list[str] | None = None,
     ) -> None:
         out_names: dict[str, list[str]] = {c: [] for c in instances}
         in_names: dict[str, list[str]] = {c: [] for c in instances}
-        routes: list[tuple[str, int, str, int]] = []
+        routes: list[tuple[str, str, str, int]] = []
         for conn in spec.connections:
             (sc, sv), (ec, ev) = conn.start, conn.end
             if sv not in out_names[sc]:
                 out_names[sc].append(sv)
             in_names[ec].append(ev)
-            routes.append((sc, out_names[sc].index(sv), ec, len(in_names[ec]) - 1))
-        ext_targets = []
+            routes.append((sc, sv, ec, len(in_names[ec]) - 1))
+        ext_slots = []
         for key in ext:
             comp, _, var = key.partition(".")
             if comp not in instances:
                 raise MasterError(f"input {key!r}: no component {comp!r} in the system")
             in_names[comp].append(var)
-            ext_targets.append((key, comp, len(in_names[comp]) - 1))
+            ext_slots.append((key, comp, len(in_names[comp]) - 1))
         record_keys = self._record_keys(instances, out_names, ext, record)
-        outs = {c: _RealBlock(instances[c], ns) for c, ns in out_names.items() if ns}
-        ins = {c: _RealBlock(instances[c], ns) for c, ns in in_names.items() if ns}
-        for c, blk in ins.items():
-            # until their source is initialized, inputs hold their start values, not 0
-            for j, n in enumerate(in_names[c]):
-                start = instances[c].variable(n).start
-                blk.values[j] = float(start) if start is not None else 0.0
+        if record_also:
+            extra = [k for k in record_also if k not in record_keys]
+            record_keys += self._record_keys(instances, out_names, ext, extra)
+        outs: dict[str, list[_Block]] = {}
+        out_at: dict[str, dict[str, tuple]] = {}
+        for c, ns in out_names.items():
+            if ns:
+                outs[c], out_at[c] = _blocks(instances[c], ns)
+        ins: dict[str, list[_Block]] = {}
+        in_at: dict[str, list[tuple]] = {}
+        for c, ns in in_names.items():
+            if ns:
+                # an input may appear twice (a connection and an external signal): one slot each
+                ins[c], _ = _blocks(instances[c], list(dict.fromkeys(ns)))
+                at = {}
+                for blk in ins[c]:
+                    for j in range(blk.n):
+                        at[int(blk.vr[j])] = (blk.values, j)
+                in_at[c] = [at[instances[c].variable(n).valueReference] for n in ns]
+                # until their source is initialized, inputs hold their start values, not 0
+                for n, (values, j) in zip(ns, in_at[c], strict=True):
+                    start = instances[c].variable(n).start
+                    values[j] = _start_number(start)
+        ext_targets = [(key, comp, *in_at[comp][i]) for key, comp, i in ext_slots]
         rec_src = []
         for key in record_keys:
             if key in ext:
-                _, comp, idx = next(t for t in ext_targets if t[0] == key)
-                rec_src.append((ins[comp].values, idx))
+                _, _, values, idx = next(t for t in ext_targets if t[0] == key)
+                rec_src.append((values, idx))
             else:
                 comp, _, var = key.partition(".")
-                rec_src.append((outs[comp].values, out_names[comp].index(var)))
-        self.routes = routes
+                rec_src.append(out_at[comp][var])
+        self.routes = [(sc, ec) for sc, _, ec, _ in routes]
         self.outs, self.ins = outs, ins
         self.ext, self.ext_targets = ext, ext_targets
-        self.route_arrays = [(outs[sc].values, si, ins[ec].values, ei) for sc, si, ec, ei in routes]
+        self.route_arrays = [(*out_at[sc][sv], *in_at[ec][ei]) for sc, sv, ec, ei in routes]
         self.record_keys, self.rec_src = record_keys, rec_src
 
     @staticmethod
@@ -441,9 +487,20 @@ class _Wiring:
 
     def set_external(self, t: float, component: str | None = None) -> None:
         """The external inputs' values at ``t`` (of one component, or all) into the blocks."""
-        for key, comp, idx in self.ext_targets:
+        for key, comp, values, idx in self.ext_targets:
             if component is None or comp == component:
-                self.ins[comp].values[idx] = self.ext[key](t)
+                values[idx] = self.ext[key](t)
+
+
+def _start_number(start: Any) -> float:
+    """A start value as the number a block holds (Boolean "true"/"false" as 1/0; none: 0)."""
+    if start is None:
+        return 0.0
+    if isinstance(start, str):
+        if start in ("true", "false"):
+            return 1.0 if start == "true" else 0.0
+        return float(start)
+    return float(start)
 
 
 class _Run:
@@ -533,22 +590,20 @@ class _Run:
                 raise self.fail(name, "initialization", exc) from None
         pending, done = list(instances), set()
         while pending:
-            ready = [c for c in pending if all(r[0] in done for r in w.routes if r[2] == c)]
+            ready = [c for c in pending if all(sc in done for sc, ec in w.routes if ec == c)]
             name = (ready or pending)[0]
-            for sc, si, ec, ei in w.routes:
+            for (sc, ec), (src, si, dst, di) in zip(w.routes, w.route_arrays, strict=True):
                 if ec == name and sc in done:
-                    w.ins[ec].values[ei] = w.outs[sc].values[si]
+                    dst[di] = src[si]
             w.set_external(0.0, name)
             try:
-                if name in w.ins:
-                    blk = w.ins[name]
+                for blk in w.ins.get(name, ()):
                     if blk.set(blk.component, blk.vr, blk.n, blk.buf) > 1:
-                        raise RuntimeError("fmi2SetReal failed")
+                        raise RuntimeError(f"{blk.set_name} failed")
                 instances[name].slave.exitInitializationMode()
-                if name in w.outs:
-                    blk = w.outs[name]
+                for blk in w.outs.get(name, ()):
                     if blk.get(blk.component, blk.vr, blk.n, blk.buf) > 1:
-                        raise RuntimeError("fmi2GetReal failed")
+                        raise RuntimeError(f"{blk.get_name} failed")
             except Exception as exc:
                 raise self.fail(name, "initialization", exc) from None
             pending.remove(name)
@@ -566,11 +621,14 @@ class _Run:
         outs, ins, route_arrays, rec_src = w.outs, w.ins, w.route_arrays, w.rec_src
         fail = self.fail
 
+        out_blocks = [(name, blk) for name, blks in outs.items() for blk in blks]
+        in_blocks = [(name, blk) for name, blks in ins.items() for blk in blks]
+
         def read_outputs(t: float) -> None:
-            for name, blk in outs.items():
+            for name, blk in out_blocks:
                 status = blk.get(blk.component, blk.vr, blk.n, blk.buf)
                 if status > 1:
-                    raise fail(name, "fmi2GetReal", RuntimeError(f"status {status}"), t)
+                    raise fail(name, blk.get_name, RuntimeError(f"status {status}"), t)
 
         def record_row(k: int, t: float) -> None:
             row = data[k]
@@ -584,10 +642,10 @@ class _Run:
             for src, si, dst, di in route_arrays:
                 dst[di] = src[si]
             w.set_external(t)
-            for name, blk in ins.items():
+            for name, blk in in_blocks:
                 status = blk.set(blk.component, blk.vr, blk.n, blk.buf)
                 if status > 1:
-                    raise fail(name, "fmi2SetReal", RuntimeError(f"status {status}"), t)
+                    raise fail(name, blk.set_name, RuntimeError(f"status {status}"), t)
             record_row(k, t)
             for name, do_step, component in steppers:
                 status = do_step(component, t, step_size, 1)

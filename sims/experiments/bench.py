@@ -79,11 +79,24 @@ def timed(fn: Callable[[int], object], cycles: int, warmup: int = 200) -> np.nda
     return out / 1e3
 
 
+def bench_forces(robot: Any, period: int) -> np.ndarray:
+    """Measured forces for the controller benches, (period, m) N: f_ref (1 + 3/17.5 sin(...)),
+    3 N about the Mini's 17.5 N scaled with f_ref, a sine of its own frequency and phase per
+    cable. Smooth, as a filtered reading is (at most 0.08 N per cycle on the Mini), so that the
+    fault supervisor sees no fault and the bench times the full FCN cycle (random forces, used
+    before issue 22, jump by several N per cycle: a noisy sensor, which the supervisor answers
+    with the cheaper fallback); and no cycle repeats the previous one's numbers."""
+    k = np.arange(period)[:, None]
+    i = np.arange(robot.m)[None, :]
+    wave = np.sin(2.0 * np.pi * (i + 1) * k / period + i)
+    return robot.f_ref * (1.0 + (3.0 / 17.5) * wave)
+
+
 def bench_fcn_step(cycles: int) -> dict[str, float]:
     """One full FcnController cycle (IK + Algorithm 1 + Algorithm 2 + PID + offsets), pulley model.
 
-    The pose moves along the line from r0 to r2 and back and the forces vary, so that no cycle
-    repeats the previous one's numbers.
+    The pose moves along the line from r0 to r2 and back and the forces vary smoothly
+    (:func:`bench_forces`), so that no cycle repeats the previous one's numbers.
     """
     from cdpr import ipanema_mini
     from fcn_fmu.algorithm import FcnController
@@ -94,8 +107,7 @@ def bench_fcn_step(cycles: int) -> dict[str, float]:
     s = 0.18 * np.abs(np.sin(np.pi * np.arange(period) / period))
     poses = np.zeros((period, 6))
     poses[:, 0] = s
-    rng = np.random.default_rng(0)
-    forces = robot.f_ref + 3.0 * rng.standard_normal((period, robot.m))
+    forces = bench_forces(robot, period)
 
     def cycle(k: int) -> None:
         j = k % period
@@ -912,8 +924,7 @@ def _robot_line(robot: Any) -> tuple[np.ndarray, np.ndarray]:
 
 def robot_fcn_step(robot: Any, cycles: int) -> dict[str, float]:
     """:func:`bench_fcn_step` on ``robot``: the pose moves on the line from home to its nearest
-    named point and back, the forces vary around its f_ref by 3 N (the Mini's 3 N of 17.5)
-    scaled with f_ref."""
+    named point and back, the forces of :func:`bench_forces`."""
     from fcn_fmu.algorithm import FcnController
 
     ctrl = FcnController(robot, kinematics="pulley")
@@ -921,8 +932,7 @@ def robot_fcn_step(robot: Any, cycles: int) -> dict[str, float]:
     period = 2000
     s = np.abs(np.sin(np.pi * np.arange(period) / period))
     poses = home + s[:, None] * (goal - home)
-    rng = np.random.default_rng(0)
-    forces = robot.f_ref * (1.0 + (3.0 / 17.5) * rng.standard_normal((period, robot.m)))
+    forces = bench_forces(robot, period)
 
     def cycle(k: int) -> None:
         j = k % period

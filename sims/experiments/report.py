@@ -130,6 +130,7 @@ def reproduce(
     forces: dict[tuple[Any, ...], tuple[np.ndarray, float]] = {}  # for compare_controller_fmus
     table2: dict[tuple[str, str], dict[str, Any]] = {}
     fig7: dict[str, Result] = {}
+    supervision: list[dict[str, Any]] = []  # the FCN controller's supervisor in every run
     for pos in POSITIONS:
         for ctrl in CONTROLLERS:
             summary, res = disturbance(
@@ -139,6 +140,7 @@ def reproduce(
             summary["alpha_max_w"] = float(res["Controller.alpha_norm"][loaded].max())
             table2[(pos, ctrl)] = summary
             forces[("disturbance", pos, ctrl)] = (res.vector("Plant", "f"), summary["wall_s"])
+            supervision.append(_supervision(f"disturbance {pos} {ctrl.upper()}", res))
             if pos == "r0":
                 fig7[ctrl] = res
             log(
@@ -157,6 +159,9 @@ def reproduce(
             for ctrl in CONTROLLERS:
                 summary, res = trajectory(target, speed, ctrl, settings, out_dir=runs_dir)
                 traj[(target, speed, ctrl)] = summary
+                supervision.append(
+                    _supervision(f"trajectory {target} {speed:.2f} m/s {ctrl.upper()}", res)
+                )
                 forces[("trajectory", target, speed, ctrl)] = (
                     res.vector("Plant", "f"),
                     summary["wall_s"],
@@ -168,6 +173,9 @@ def reproduce(
                     f"p_max {summary['p_max']:.2f}"
                 )
     plot_figure8(fig8, out_dir / "figure8_trajectories.png")
+    from sims.experiments.faults import run_faults
+
+    faults = run_faults(settings, log=log)
     comp = run_comparison(settings, runs_dir, log)
     for preset, fig in comp["figure"].items():
         suffix = "" if preset == settings.preset else f"_{preset}"
@@ -195,6 +203,8 @@ def reproduce(
         "ramp_study": ramp_study,
         "workspace": ws,
         "tuning": tuning_info,
+        "faults": faults["faults"],
+        "supervision": supervision,
         "reproduce_wall_s": wall,
     }
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
@@ -213,7 +223,65 @@ def reproduce(
     with (out_dir / "report.md").open("a") as fh:
         fh.write("\n" + "\n".join(tuning_section) + "\n")
         fh.write("\n" + "\n".join(controller_fmu_section(equivalence, wall)) + "\n")
+        fh.write("\n" + "\n".join(faults_section(faults, supervision)) + "\n")
     return summary
+
+
+def _supervision(label: str, res: Result) -> dict[str, Any]:
+    """How often the FCN controller's supervisor flagged a fault and its limits acted in a run
+    (None where the controller has no supervisor outputs)."""
+    if "Controller.fault" not in res.names:
+        return {"run": label, "fault_cycles": None, "limited_cycles": None}
+    return {
+        "run": label,
+        "fault_cycles": int(np.count_nonzero(res["Controller.fault"])),
+        "limited_cycles": int(np.count_nonzero(res["Controller.limited"])),
+    }
+
+
+def faults_section(faults: dict[str, Any], supervision: list[dict[str, Any]]) -> list[str]:
+    """Report section: false alarms and limits over the runs above, and the injected faults
+    (:func:`sims.experiments.faults.run_faults`)."""
+    from sims.experiments.faults import DETECT_S, DISP_MARGIN_MM, FORCE_MARGIN_N, faults_table
+
+    watched = [r for r in supervision if r["fault_cycles"] is not None]
+    alarms = [r for r in watched if r["fault_cycles"]]
+    limited = [r for r in watched if r["limited_cycles"]]
+    lines = ["## Faults (issue 22, docs/faults.md)", ""]
+    lines.append(
+        f"Fault-free: over the {len(watched)} IK/FCN runs above the supervisor flagged a fault "
+        f"in {sum(r['fault_cycles'] for r in watched)} cycles"
+        + (f" ({', '.join(r['run'] for r in alarms)})" if alarms else "")
+        + f", and the limits of Delta l acted in {sum(r['limited_cycles'] for r in watched)} "
+        + "cycles"
+        + (
+            " (" + ", ".join(f"{r['run']}: {r['limited_cycles']}" for r in limited) + ": those "
+            "runs differ from an unlimited controller)"
+            if limited
+            else ""
+        )
+        + (
+            ": these runs are the unsupervised controller's, bit for bit"
+            if not alarms and not limited
+            else ""
+        )
+        + "."
+    )
+    rows = faults["faults"]
+    if rows:
+        met = [r for r in rows if r["met"]]
+        r0 = rows[0]
+        lines += [
+            "",
+            f"Injected faults (cable {r0['cable']}, from t = {r0['t_fault_s']:g} s; a sensor "
+            f"fault for {r0['fault_s']:g} s), FCN beside IK with the same fault. Targets: "
+            f"detected within {DETECT_S * 1e3:.0f} ms (sensor faults), f_max <= IK's + "
+            f"{FORCE_MARGIN_N:g} N, displacement <= IK's + {DISP_MARGIN_MM:g} mm, recovery with "
+            f"no step of l_cmd beyond dl_rate_max T. {len(met)} of {len(rows)} rows meet all.",
+            "",
+            faults_table(faults),
+        ]
+    return lines
 
 
 #: compare_controller_fmus' scopes: every IK/FCN run; the disturbance runs and, per target, the

@@ -14,6 +14,7 @@ default preset is ``none``.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import time
@@ -38,6 +39,7 @@ __all__ = [
     "PAYLOAD_MASS",
     "PAYLOAD_RAMP_S",
     "SETTLE_FRACTION",
+    "SUPERVISOR_OUTPUTS",
     "Settings",
     "CONTROLLER_FMUS",
     "with_controller_fmu",
@@ -360,8 +362,34 @@ def _run(
         inputs=inputs,
         progress=settings.progress,
         pool=settings.pool,
+        record_also=_supervisor_record(spec, Path(settings.fmu_dir)),
     )
     return res, time.perf_counter() - t0
+
+
+#: the FCN controller's fault supervisor outputs (fcn_fmu.supervisor), recorded in every run
+SUPERVISOR_OUTPUTS = ("fault", "fault_cable", "fcn_active", "limited")
+
+
+def _supervisor_record(spec: SystemSpec, fmu_dir: Path) -> list[str]:
+    """``Controller.<output>`` of :data:`SUPERVISOR_OUTPUTS` if the system's Controller has
+    them (the FCN controllers; not the MPC, not a socket bridge without them)."""
+    comp = next((c for c in spec.components if c.name == "Controller"), None)
+    if comp is None:
+        return []
+    path = fmu_dir / comp.source
+    if not path.is_file():
+        return []
+    names = _output_names(str(path.resolve()), path.stat().st_mtime_ns)
+    return [f"Controller.{n}" for n in SUPERVISOR_OUTPUTS if n in names]
+
+
+@functools.lru_cache(maxsize=32)
+def _output_names(path: str, mtime_ns: int) -> frozenset[str]:
+    from fmpy import read_model_description
+
+    md = read_model_description(path, validate=False)
+    return frozenset(v.name for v in md.modelVariables if v.causality == "output")
 
 
 def settle_time(

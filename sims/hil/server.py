@@ -14,6 +14,14 @@ that session has freed its model, at most ``BUSY_GRACE_S``. A session is
    continue from the previous step's end is refused), until
 3. BYE (``fmi2Terminate``, BYE back) or the connection ends.
 
+Lossy mode (issue 22, for testing a master's handling of a bad link): with ``drop_rate`` > 0
+or ``delay_rate`` > 0, each REPLY is, after its step was computed, dropped (never sent) with
+probability ``drop_rate``, else sent ``delay_s`` late with probability ``delay_rate``; the
+decisions come from ``seed`` (:func:`loss_plan`, the same in every session), so a run is
+reproducible. The model always steps: a dropped REPLY is a frame lost on the way back, not a
+step skipped. A delayed REPLY holds the link (the next STEP is read after it was sent, as in a
+TCP stream). HELLO/WELCOME and BYE are never dropped or delayed.
+
 Any protocol violation (bad magic, version, type, length, sequence number, malformed payload) is
 answered with ERROR and ends the session; the FMU instance is freed and the server accepts the
 next connection. Every connection, refusal and session end is logged (logger
@@ -24,6 +32,7 @@ from __future__ import annotations
 
 import logging
 import math
+import random
 import select
 import shutil
 import socket
@@ -51,7 +60,7 @@ from fmpy.fmi2 import (
 from . import protocol as P
 from .interface import fmu_interface
 
-__all__ = ["HilServer", "serve"]
+__all__ = ["HilServer", "serve", "loss_plan", "LossyOptions"]
 
 LOG = logging.getLogger("sims.hil.server")
 HELLO_TIMEOUT_S = 10.0  # a connection must send HELLO within this time
@@ -63,6 +72,54 @@ BUSY_GRACE_S = 2.0
 # a STEP continues the previous one when |time - (previous time + step size)| is at most this
 # fraction of the previous step size (masters compute t_k as k h or by summing: a few ulps)
 TIME_TOLERANCE = 1e-6
+
+
+class LossyOptions:
+    """The lossy mode's settings (module docstring), validated: ValueError naming the option."""
+
+    def __init__(
+        self, drop_rate: float = 0.0, delay_rate: float = 0.0, delay_s: float = 0.0, seed: int = 0
+    ) -> None:
+        for name, value in (("drop_rate", drop_rate), ("delay_rate", delay_rate)):
+            if not (isinstance(value, int | float) and 0.0 <= value <= 1.0):
+                raise ValueError(f"{name} must be a probability in [0, 1], got {value!r}")
+        if not (isinstance(delay_s, int | float) and math.isfinite(delay_s) and delay_s >= 0.0):
+            raise ValueError(f"delay_s must be a finite number >= 0 s, got {delay_s!r}")
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+        self.drop_rate = float(drop_rate)
+        self.delay_rate = float(delay_rate)
+        self.delay_s = float(delay_s)
+        self.seed = seed
+
+    @property
+    def on(self) -> bool:
+        """Whether any REPLY can be dropped or delayed."""
+        return self.drop_rate > 0.0 or (self.delay_rate > 0.0 and self.delay_s > 0.0)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "drop_rate": self.drop_rate,
+            "delay_rate": self.delay_rate,
+            "delay_s": self.delay_s,
+            "seed": self.seed,
+        }
+
+
+def loss_plan(options: LossyOptions) -> Any:
+    """The lossy mode's decisions, one per REPLY in step order: ``"drop"``, ``"delay"`` or
+    ``"send"`` (an endless generator; every REPLY draws two uniform numbers from
+    ``random.Random(seed)``: the first < drop_rate drops it, else the second < delay_rate
+    delays it, so the decision of step k depends only on the seed, the rates and k)."""
+    rng = random.Random(options.seed)
+    while True:
+        u_drop, u_delay = rng.random(), rng.random()
+        if u_drop < options.drop_rate:
+            yield "drop"
+        elif u_delay < options.delay_rate and options.delay_s > 0.0:
+            yield "delay"
+        else:
+            yield "send"
 
 
 class _Refused(Exception):
@@ -94,7 +151,10 @@ class HilServer:
     """The peer: hosts ``fmu`` and serves CDPR-HIL sessions on ``bind``:``port``.
 
     ``port`` 0 picks a free port (see :attr:`address`). ``mode`` is the mode this peer accepts
-    (``lockstep`` or ``realtime``); a HELLO asking for the other one is refused.
+    (``lockstep`` or ``realtime``); a HELLO asking for the other one is refused. ``drop_rate``,
+    ``delay_rate`` (probabilities 0..1), ``delay_s`` (s) and ``seed``: the lossy mode (module
+    docstring; all 0: off, the default). :attr:`dropped` and :attr:`delayed` count the REPLY
+    frames of the last session that were dropped or delayed.
     """
 
     def __init__(
@@ -106,7 +166,14 @@ class HilServer:
         *,
         hello_timeout: float = HELLO_TIMEOUT_S,
         idle_timeout: float = IDLE_TIMEOUT_S,
+        drop_rate: float = 0.0,
+        delay_rate: float = 0.0,
+        delay_s: float = 0.0,
+        seed: int = 0,
     ) -> None:
+        self.lossy = LossyOptions(drop_rate, delay_rate, delay_s, seed)
+        self.dropped = 0
+        self.delayed = 0
         if mode not in P.MODES:
             raise ValueError(f"mode must be 'lockstep' or 'realtime', got {mode!r}")
         self.fmu_path = Path(fmu).resolve()
@@ -158,6 +225,7 @@ class HilServer:
             "interface_hash": self.interface.hash.hex(),
             "inputs": self.interface.n_inputs,
             "outputs": self.interface.n_outputs,
+            "lossy": self.lossy.as_dict() if self.lossy.on else None,
         }
 
     # --- accept loop -----------------------------------------------------------------------
@@ -327,6 +395,14 @@ class HilServer:
             )
             steps = self._run(conn, reader, blocks, hello.start_time)
             LOG.info("%s: BYE after %d steps in %.3f s", peer, steps, time.monotonic() - t0)
+            if self.lossy.on:
+                LOG.info(
+                    "%s: lossy mode dropped %d and delayed %d of %d replies",
+                    peer,
+                    self.dropped,
+                    self.delayed,
+                    steps,
+                )
         except _Refused as exc:
             LOG.warning("%s: refused: %s: %s", peer, P.ErrorCode.name(exc.code), exc)
             self._send_error(conn, exc.code, str(exc), exc.seq)
@@ -499,6 +575,9 @@ class HilServer:
         expected = 1
         steps = 0
         t_next, h_prev = start_time, None
+        lossy = self.lossy
+        plan = loss_plan(lossy) if lossy.on else None
+        self.dropped = self.delayed = 0
         while True:
             frame = reader.read(self.idle_timeout)
             if frame is None:
@@ -536,8 +615,16 @@ class HilServer:
                 out = b.buf
             else:
                 out = self._get_outputs(out_blocks, n_out, t, frame.seq)
-            conn.sendall(codec.reply_frame(frame.seq, t, out))
             steps += 1
+            if plan is not None:
+                what = next(plan)
+                if what == "drop":
+                    self.dropped += 1
+                    continue
+                if what == "delay":
+                    self.delayed += 1
+                    time.sleep(lossy.delay_s)
+            conn.sendall(codec.reply_frame(frame.seq, t, out))
 
     def _bye(self, conn: socket.socket, seq: int) -> None:
         """fmi2Terminate, then BYE back."""
@@ -595,12 +682,27 @@ def serve(
     port: int = 0,
     mode: str = "lockstep",
     ready: Any = None,
+    *,
+    drop_rate: float = 0.0,
+    delay_rate: float = 0.0,
+    delay_s: float = 0.0,
+    seed: int = 0,
 ) -> None:
     """Run a :class:`HilServer` until interrupted (SIGINT/SIGTERM); ``ready(info)`` is called
-    once it listens."""
+    once it listens. ``drop_rate``, ``delay_rate``, ``delay_s``, ``seed``: the lossy mode
+    (:class:`HilServer`)."""
     import signal
 
-    server = HilServer(fmu, bind, port, mode)
+    server = HilServer(
+        fmu,
+        bind,
+        port,
+        mode,
+        drop_rate=drop_rate,
+        delay_rate=delay_rate,
+        delay_s=delay_s,
+        seed=seed,
+    )
 
     def stop(signum: int, frame: Any) -> None:
         server._closing.set()

@@ -5,7 +5,9 @@ from :class:`SocketSlave` and bundles this module, :mod:`protocol`, ``fmu_common
 interface description ``hil_interface.json`` into the socket FMU's ``resources/``. At
 instantiation the slave reads the description and registers the same variables (names, types,
 causality, variability, units, start values) plus its own parameters ``host``, ``port``,
-``mode``, ``timeout_ms``, ``max_misses`` and the Integer output ``hil_misses``.
+``mode``, ``timeout_ms``, ``max_misses`` and the Integer output ``hil_misses``, and after those
+(issue 22) the Boolean output ``f_valid``, the Integer output ``frames_lost`` and the Integer
+parameter ``reply_timeout_ms``.
 
 Life cycle (see ``docs/hil-protocol.md``): every parameter or start value the master sets before
 ``fmi2ExitInitializationMode`` is remembered; at ``fmi2ExitInitializationMode`` the slave
@@ -13,6 +15,14 @@ connects, sends HELLO with them and takes the peer's initial outputs from WELCOM
 ``fmi2DoStep`` sends STEP with all inputs and waits for REPLY: lockstep mode waits up to
 ``timeout_ms`` and fails otherwise; real-time mode paces the steps to the wall clock and holds
 the last outputs on a missed deadline, failing after ``max_misses`` consecutive misses.
+A lost frame (issue 22; a lossy peer, ``cdpr-fcn hil serve`` with a drop or delay rate): with
+``reply_timeout_ms`` > 0, a lockstep step whose REPLY does not arrive within it holds the last
+outputs (the forces of the previous step) instead of failing, and sends the next STEP; replies
+that arrive after their step (stale, or repeated: a sequence number already past) are discarded.
+``f_valid`` is false in a step whose outputs are held (its frame lost or late: lockstep beyond
+``reply_timeout_ms``, real-time beyond the deadline ``timeout_ms``) and true otherwise;
+``frames_lost`` counts those steps since initialization. ``reply_timeout_ms`` = 0 (the default)
+keeps lockstep lossless: wait up to ``timeout_ms``, then fail.
 ``fmi2Terminate`` sends BYE. Any failure is logged with status error and fails the step
 (fmi2Discard, see ``fmu_common``); the socket is closed when the instance is freed or reset
 (:meth:`SocketSlave.release`, called by the FMI shim; without it, at garbage collection).
@@ -38,11 +48,30 @@ from fmu_common.slave import RealWithUnit
 
 from . import protocol as P
 
-__all__ = ["SocketSlave", "HilError", "INTERFACE_FILE", "EXTRA_PARAMETERS", "EXTRA_OUTPUTS"]
+__all__ = [
+    "SocketSlave",
+    "HilError",
+    "INTERFACE_FILE",
+    "EXTRA_PARAMETERS",
+    "EXTRA_OUTPUTS",
+    "LINK_OUTPUTS",
+]
 
 INTERFACE_FILE = "hil_interface.json"
-EXTRA_PARAMETERS = ("host", "port", "mode", "timeout_ms", "max_misses")
+EXTRA_PARAMETERS = ("host", "port", "mode", "timeout_ms", "max_misses", "reply_timeout_ms")
 EXTRA_OUTPUTS = ("hil_misses",)
+# Outputs of the socket FMU unless the mirrored FMU has a variable of that name: the FCN
+# controller's input f_valid (a socket FMU mirroring the controller mirrors that input; the
+# link's state is an output of the socket FMU standing for the plant).
+LINK_OUTPUTS = ("f_valid", "frames_lost")
+# ASSUMPTION: reply_timeout_ms defaults to 0 (loss tolerance off in lockstep). Lockstep is the
+# deterministic mode: over TCP a frame is never lost, only late, and a lateness in lockstep is
+# the machine's load, not the link's; a wall-clock timeout would make its results depend on the
+# load (a 2-core machine under a test suite pauses a process for 10-100 ms). A lossy peer is a
+# deliberate test set-up, and its user sets reply_timeout_ms: docs/hil-protocol.md suggests
+# 50 ms (above a loopback round trip with a Python FMU, 0.1-1 ms, and short scheduling pauses;
+# a lost frame then costs 50 ms of wall time).
+REPLY_TIMEOUT_MS = 0
 # connect, handshake and BYE wait at least this long in real-time mode, where timeout_ms is the
 # per-step deadline (the peer instantiates and initializes its FMU during the handshake)
 HANDSHAKE_MIN_S = 10.0
@@ -91,6 +120,39 @@ class SocketSlave(FmuSlave):
             "max_misses", 10, description="realtime: consecutive missed deadlines that end the run"
         )
         self.add_output("hil_misses", 0, description="realtime: missed deadlines so far")
+        # issue 22, after every variable above so that no value reference moves
+        self._valid = True
+        self._lost_count = 0
+        mirrored = {v["name"] for v in desc["variables"]}
+        if "f_valid" not in mirrored:
+            self.register_variable(
+                Boolean(
+                    "f_valid",
+                    causality=Fmi2Causality.output,
+                    variability=Fmi2Variability.discrete,
+                    initial=Fmi2Initial.calculated,
+                    description="false in a step whose reply frame was lost or late",
+                    getter=lambda: self._valid,
+                ),
+                nested=False,
+            )
+        if "frames_lost" not in mirrored:
+            self.register_variable(
+                Integer(
+                    "frames_lost",
+                    causality=Fmi2Causality.output,
+                    variability=Fmi2Variability.discrete,
+                    initial=Fmi2Initial.calculated,
+                    description="steps whose reply was lost or late, since initialization",
+                    getter=lambda: self._lost_count,
+                ),
+                nested=False,
+            )
+        self.add_parameter(
+            "reply_timeout_ms",
+            REPLY_TIMEOUT_MS,
+            description="lockstep: a reply later than this is lost, the outputs held (0: off)",
+        )
         self._sock: socket.socket | None = None
         self._reader: P.FrameReader | None = None
         self._codec = P.StepCodec(self.interface.n_inputs, self.interface.n_outputs)
@@ -169,6 +231,11 @@ class SocketSlave(FmuSlave):
             raise HilError(f"parameter timeout_ms must be >= 1, got {self.timeout_ms}")
         if self.max_misses < 1:
             raise HilError(f"parameter max_misses must be >= 1, got {self.max_misses}")
+        if self.reply_timeout_ms < 0:
+            raise HilError(f"parameter reply_timeout_ms must be >= 0, got {self.reply_timeout_ms}")
+        self._lossy = self.reply_timeout_ms > 0 and self.mode == "lockstep"
+        self._valid = True
+        self._lost_count = 0
         self._realtime = self.mode == "realtime"
         self._timeout = self.timeout_ms / 1000.0
         slow = max(self._timeout, HANDSHAKE_MIN_S) if self._realtime else self._timeout
@@ -245,6 +312,12 @@ class SocketSlave(FmuSlave):
         self._seq += 1
         seq = self._seq
         frame_bytes = self._codec.step_frame(seq, current_time, step_size, self._in)
+        self._valid = True
+        if self._lossy:
+            self._send(frame_bytes, "STEP")
+            self._lossy_reply(seq, current_time)
+            self.hil_steps += 1
+            return
         if not self._realtime:
             self._send(frame_bytes, "STEP")
             frame = self._receive(self._timeout, "REPLY", current_time)
@@ -293,6 +366,38 @@ class SocketSlave(FmuSlave):
             )
         self.hil_steps += 1
 
+    def _lossy_reply(self, seq: int, current_time: float) -> None:
+        """Lockstep with ``reply_timeout_ms``: the REPLY of step ``seq``, or the last outputs
+        held if it does not come in time; stale replies (earlier steps) discarded."""
+        deadline = time.monotonic() + self.reply_timeout_ms / 1000.0
+        while True:
+            frame = self._receive(max(deadline - time.monotonic(), 0.0), "REPLY", current_time)
+            if frame is None:
+                self._lost(seq, current_time, f"reply_timeout_ms = {self.reply_timeout_ms} ms")
+                return
+            if frame.seq == seq:
+                self._apply_reply(frame, current_time)
+                return
+            if frame.seq < seq:
+                self.hil_stale += 1  # the late reply of a lost step, or a repeated one
+                continue
+            raise self._abort(
+                P.ErrorCode.BAD_SEQUENCE,
+                f"REPLY with sequence number {frame.seq} out of order, expected {seq}",
+                frame.seq,
+            )
+
+    def _lost(self, seq: int, current_time: float, why: str) -> None:
+        """The reply of step ``seq`` was lost or late: outputs held, f_valid false, counted."""
+        self._valid = False
+        self._lost_count += 1
+        if self._lost_count <= MAX_LOGGED_MISSES and self._lossy:
+            self.log(
+                f"[{self.instance_name}] no REPLY to step {seq} (t = {current_time:.6g} s) within "
+                f"{why}: holding the last outputs ({self._lost_count} lost so far)",
+                Fmi2Status.warning,
+            )
+
     def _apply_reply(self, frame: P.Frame, current_time: float) -> None:
         t, outputs = self._codec.decode_reply(frame.payload)
         if t != current_time:
@@ -304,6 +409,7 @@ class SocketSlave(FmuSlave):
         self._out[:] = outputs
 
     def _miss(self, seq: int, current_time: float) -> None:
+        self._lost(seq, current_time, f"the deadline timeout_ms = {self.timeout_ms} ms")
         self.hil_misses += 1
         self._consecutive += 1
         if self._consecutive >= self.max_misses:
@@ -327,6 +433,13 @@ class SocketSlave(FmuSlave):
                 f"{self.hil_misses} missed deadlines ({self.timeout_ms} ms), {self.hil_stale} late "
                 f"replies discarded, {self.hil_late_starts} steps started behind the wall clock",
                 Fmi2Status.warning if self.hil_misses else Fmi2Status.ok,
+            )
+        if self._initialized and getattr(self, "_lossy", False):
+            self.log(
+                f"[{self.instance_name}] lockstep with reply_timeout_ms = "
+                f"{self.reply_timeout_ms}: {self.hil_steps} steps, {self._lost_count} replies "
+                f"lost or late (outputs held), {self.hil_stale} late replies discarded",
+                Fmi2Status.warning if self._lost_count else Fmi2Status.ok,
             )
         sock = self._sock
         if sock is None:

@@ -1,9 +1,10 @@
 """Put a socket component in place of a local one: what ``--plant socket://HOST:PORT`` needs.
 
-A URL ``socket://HOST:PORT[?mode=realtime&timeout_ms=2&max_misses=5]`` names a CDPR-HIL peer
-(``cdpr-fcn hil serve``). :func:`socket_component` builds (or reuses) the socket FMU mirroring a
-local FMU and returns the parameters that point it at the peer; :func:`substitute` does the whole
-swap on a :class:`sims.cosim.master.SystemSpec`::
+A URL ``socket://HOST:PORT[?mode=realtime&timeout_ms=2&max_misses=5]`` (or
+``?reply_timeout_ms=50`` against a lossy peer) names a CDPR-HIL peer (``cdpr-fcn hil serve``).
+:func:`socket_component` builds (or reuses) the socket FMU mirroring a local FMU and returns
+the parameters that point it at the peer; :func:`substitute` does the whole swap on a
+:class:`sims.cosim.master.SystemSpec`::
 
     spec = read_ssd(ssd)
     spec, extra = substitute(spec, "Plant", "socket://127.0.0.1:5555", fmu_dir)
@@ -22,11 +23,17 @@ from urllib.parse import parse_qs, urlsplit
 
 from .build import build_socket_fmu, builder_fingerprint, socket_fmu_name
 from .interface import describe_fmu
-from .socket_fmu_slave import INTERFACE_FILE
+from .socket_fmu_slave import INTERFACE_FILE, LINK_OUTPUTS
 
-__all__ = ["parse_socket_url", "socket_component", "substitute", "is_socket_url"]
+__all__ = [
+    "parse_socket_url",
+    "socket_component",
+    "substitute",
+    "is_socket_url",
+    "link_connections",
+]
 
-_OPTIONS = {"mode": str, "timeout_ms": int, "max_misses": int}
+_OPTIONS = {"mode": str, "timeout_ms": int, "max_misses": int, "reply_timeout_ms": int}
 
 
 def is_socket_url(text: str | None) -> bool:
@@ -36,7 +43,8 @@ def is_socket_url(text: str | None) -> bool:
 
 def parse_socket_url(url: str) -> dict[str, Any]:
     """The socket FMU parameters ``host``, ``port`` and any of ``mode``, ``timeout_ms``,
-    ``max_misses`` given as query options. Raises ValueError naming what is wrong."""
+    ``max_misses``, ``reply_timeout_ms`` given as query options. Raises ValueError naming what
+    is wrong."""
     parts = urlsplit(url)
     if parts.scheme != "socket":
         raise ValueError(f"{url!r} is not a socket://HOST:PORT URL")
@@ -104,6 +112,11 @@ def substitute(
     up); returns a copy of ``spec`` whose component points to it, and the overrides
     ``{"<component>.host": ..., "<component>.port": ...}`` to pass to ``simulate(parameters=)``.
     The component's other parameters (from the .ssd) stay and are forwarded to the peer.
+
+    The socket FMU's link outputs (``f_valid``, ``frames_lost``: docs/hil-protocol.md, section
+    10) are connected to every other component's input of the same name that no connection
+    drives yet (the FCN controller's ``f_valid`` input): a local FMU has no such output, so the
+    system's .ssd cannot carry that connection (:func:`link_connections`).
     """
     fmu_dir = Path(fmu_dir)
     comps = {c.name: c for c in spec.components}
@@ -117,4 +130,34 @@ def substitute(
     new.components = [
         replace(c, source=socket_fmu.name) if c.name == component else c for c in new.components
     ]
+    new.connections = list(new.connections) + link_connections(new, component, fmu_dir)
     return new, {f"{component}.{k}": v for k, v in params.items()}
+
+
+def link_connections(spec: Any, component: str, fmu_dir: str | Path) -> list[Any]:
+    """The connections ``component.<name> -> other.<name>`` for each link output ``name``
+    (:data:`sims.hil.socket_fmu_slave.LINK_OUTPUTS`) the component's FMU has and each other
+    component whose FMU has an input of that name not driven by any connection of ``spec``."""
+    from fmpy import read_model_description
+
+    from sims.cosim.ssd import Connection
+
+    fmu_dir = Path(fmu_dir)
+
+    def variables(source: str, causality: str) -> set[str]:
+        md = read_model_description(str(fmu_dir / source), validate=False)
+        return {v.name for v in md.modelVariables if v.causality == causality}
+
+    comps = {c.name: c for c in spec.components}
+    links = variables(comps[component].source, "output") & set(LINK_OUTPUTS)
+    if not links:
+        return []
+    driven = {c.end for c in spec.connections}
+    added = []
+    for other in spec.components:
+        if other.name == component or not (fmu_dir / other.source).is_file():
+            continue
+        for name in sorted(links & variables(other.source, "input")):
+            if (other.name, name) not in driven:
+                added.append(Connection((component, name), (other.name, name)))
+    return added

@@ -16,6 +16,7 @@ from fcn_fmu.algorithm import (
     nearest_orthogonal,
     nullspace,
 )
+from fcn_fmu.supervisor import SupervisorParams
 
 ROBOT = ipanema_mini()
 positions = st.tuples(*[st.floats(-0.2, 0.2)] * 2, st.floats(-0.15, 0.15))
@@ -360,7 +361,8 @@ def test_fused_cycle_is_the_composition_of_the_public_functions(T_f):
     rng = np.random.default_rng(11)
     xs = _line(60)
     fs = ROBOT.f_ref + 6.0 * rng.standard_normal((len(xs), 8))  # some beyond the limits: p > 1
-    ctrl = FcnController(ROBOT, T_f=T_f)
+    # the supervisor would (rightly) see these forces jump: it is off for the composition
+    ctrl = FcnController(ROBOT, T_f=T_f, supervisor=SupervisorParams.inactive())
     for got, (l_cmd, alpha, beta, p) in zip(
         (ctrl.step(x, f) for x, f in zip(xs, fs, strict=True)),
         _composed_cycle({"T_f": T_f}, xs, fs),
@@ -382,13 +384,29 @@ def test_controller_state_is_a_snapshot_and_restores():
     for x in xs[:20]:
         ctrl.step(x, f)
     pid = ctrl.pid
-    saved = (ctrl.N, ctrl.beta, ctrl.f_ref, pid.integral, pid.derivative, pid.previous)
+    saved = (
+        ctrl.N,
+        ctrl.beta,
+        ctrl.f_ref,
+        pid.integral,
+        pid.derivative,
+        pid.previous,
+        ctrl.supervisor_state,
+    )
     first = [ctrl.step(x, f) for x in xs[20:]]
     assert not np.array_equal(ctrl.N, saved[0])  # the saved copy did not move with the run
     N_now = ctrl.N
     N_now[:] = 0.0  # changing a copy does not touch the controller
     assert np.abs(ctrl.N).max() > 0.1
-    ctrl.N, ctrl.beta, ctrl.f_ref, pid.integral, pid.derivative, pid.previous = saved
+    (
+        ctrl.N,
+        ctrl.beta,
+        ctrl.f_ref,
+        pid.integral,
+        pid.derivative,
+        pid.previous,
+        ctrl.supervisor_state,
+    ) = saved
     again = [ctrl.step(x, f) for x in xs[20:]]
     for a, b in zip(first, again, strict=True):
         np.testing.assert_array_equal(a.l_cmd, b.l_cmd)

@@ -8,6 +8,7 @@ fmi2Discard at the next fmi2DoStep without it), together with the logged message
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +18,7 @@ from fmpy.fmi1 import FMICallException
 from cdpr import inverse_kinematics, ipanema_mini
 from fcn_fmu.algorithm import PAPER_GAINS, FcnController
 from fcn_fmu.slave import T_F_DEFAULT
+from fcn_fmu.supervisor import SupervisorParams
 
 FMI2_DISCARD = 2
 DT = 1e-3
@@ -71,6 +73,10 @@ def _simulate(controller_fmu: Path, stop_time: float, forces=None, **start_value
         input=_pose_input(stop_time, forces),
         output=OUTPUTS + X_DES,
     )
+
+
+def _l_home(robot) -> np.ndarray:
+    return inverse_kinematics(robot, robot.spatial_pose(robot.home), "pulley").l
 
 
 def _rows(result, names: list[str]) -> np.ndarray:
@@ -142,8 +148,14 @@ def test_fcn_mode_alone_equals_the_algorithm(controller_fmu: Path, robot) -> Non
     """Constant forces != f_ref: alpha, beta, p, f_mean and l_cmd equal FcnController's on the
     same input sequence (row k is the output of the cycle run on the inputs recorded there)."""
     stop = 0.15
-    result = _simulate(controller_fmu, stop, FORCES, enable_fcn=True)
-    algo = FcnController(robot, kinematics="pulley", enable_fcn=True, T_f=T_F_DEFAULT)
+    # constant forces while the pose moves are what a frozen sensor gives: the frozen detector
+    # is off here (both sides), so that the correction runs (tests/fcn_fmu/test_supervisor.py)
+    never = 10**9
+    result = _simulate(controller_fmu, stop, FORCES, enable_fcn=True, n_frozen=never)
+    sup = replace(SupervisorParams.defaults(robot, _l_home(robot)), n_frozen=never)
+    algo = FcnController(
+        robot, kinematics="pulley", enable_fcn=True, T_f=T_F_DEFAULT, supervisor=sup
+    )
     x = _rows(result, X_DES)
     outs = [algo.step(xk, FORCES) for xk in x[1:]]
     tol = dict(rtol=0, atol=1e-12)

@@ -63,6 +63,9 @@ def test_socket_fmu_mirrors_the_variables(hil_fmus, model):
     like = variables(hil_fmus[model])
     mirror = variables(hil_fmus[f"{model}Socket"])
     extras = {"host", "port", "mode", "timeout_ms", "max_misses", "hil_misses"}
+    # issue 22: the link outputs, unless the mirrored FMU has a variable of that name (the FCN
+    # controller's input f_valid), and reply_timeout_ms
+    extras |= {"f_valid", "frames_lost", "reply_timeout_ms"} - set(like)
     assert set(mirror) == set(like) | extras
     assert {k: mirror[k] for k in like} == like
     assert validate_fmu(str(hil_fmus[f"{model}Socket"])) == []

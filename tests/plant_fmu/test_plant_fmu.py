@@ -45,6 +45,8 @@ OUTPUTS = (
     + ["v[1]", "v[2]", "v[3]", "omega[1]", "omega[2]", "omega[3]"]
     + G
 )
+# after every other variable (issue 22): the true forces beside the measured f
+F_TRUE = [f"f_true[{i}]" for i in range(1, M + 1)]
 
 
 @pytest.fixture(scope="module")
@@ -111,7 +113,7 @@ def test_fmpy_validate_finds_no_problem(plant_fmu: Path) -> None:
     assert md.coSimulation.modelIdentifier == "CdprPlant"
     assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
     by_name = {v.name: v for v in md.modelVariables}
-    assert {u.variable.name for u in md.outputs} == set(OUTPUTS)
+    assert {u.variable.name for u in md.outputs} == set(OUTPUTS + F_TRUE)
     assert by_name["l_cmd[1]"].causality == "input" and by_name["l_cmd[1]"].unit == "m"
     assert by_name["w_ext[4]"].unit == "N.m" and by_name["payload_mass"].unit == "kg"
 
@@ -236,7 +238,11 @@ def test_loop_parameters_start_at_the_default_robot_after_every_old_variable(
         assert float(v.start) == getattr(cls(), field), name
     assert by_name["loop_dynamics"].type == "String" and by_name["loop_dynamics"].start == ""
     new = {"loop_dynamics", *LOOP_PARAMETERS}
-    old = [v.valueReference for v in by_name.values() if v.name not in new | {"_error_code"}]
+    # issue 22: the faults and the true forces come after these
+    later = {n for n in by_name if n.startswith(("fault_", "f_true["))}
+    old = [
+        v.valueReference for v in by_name.values() if v.name not in new | later | {"_error_code"}
+    ]
     assert min(by_name[n].valueReference for n in new) > max(old)
     assert max(old) == by_name["g_xyz[3]"].valueReference  # the last output of before
 

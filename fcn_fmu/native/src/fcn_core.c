@@ -4,6 +4,7 @@
  * to reproduce the Python reference, the comment says so.
  */
 #include <math.h>
+#include <string.h>
 
 #include "fcn_core.h"
 
@@ -670,6 +671,218 @@ FCN_API void fcn_memory_reset(FcnMemory *mem)
     }
     mem->has_N = 0;
     mem->has_previous = 0;
+    memset(&mem->sup, 0, sizeof(mem->sup));
+    mem->sup.mode = FCN_SUP_NORMAL;
+    mem->sup.s = 1.0; /* fcn_fmu.supervisor.supervisor_arrays */
+}
+
+FCN_API void fcn_supervisor_params(FcnSupervisorParams *sp, double T, double f_plausible_min,
+                                   double f_plausible_max, double n_frozen, double df_frozen,
+                                   double df_jump, double n_lost, int on_fault,
+                                   double t_fallback, double t_recover, double dl_max,
+                                   double dl_rate_max)
+{
+    sp->f_plausible_min = f_plausible_min;
+    sp->f_plausible_max = f_plausible_max;
+    sp->n_frozen = n_frozen;
+    sp->df_frozen = df_frozen;
+    sp->df_jump = df_jump;
+    sp->n_lost = n_lost;
+    sp->on_fault = on_fault;
+    sp->ramp_step = T / t_fallback;
+    sp->n_recover = ceil(t_recover / T - 1e-9);
+    sp->dl_max = dl_max;
+    sp->dl_step_max = dl_rate_max * T;
+}
+
+/* fcn_fmu.supervisor.detect_kernel: update the latched causes of every cable from the reading
+   f and f_valid; the cycle's fault mask (OR over the cables, with LOST). k_c: the specific cable
+   stiffness, N (Eq. 7: the frozen detector's length change as a force). */
+static int fcn_supervisor_detect(const FcnSupervisorParams *sp, FcnSupervisorState *st,
+                                 const double f[FCN_M], int f_valid, double k_c)
+{
+    int i, mask = 0;
+    for (i = 0; i < FCN_M; i++) {
+        int c = st->cause[i];
+        const double fi = f[i];
+        if (fi < sp->f_plausible_min || fi >= sp->f_plausible_max) {
+            c |= FCN_FAULT_RANGE;
+        } else {
+            c &= ~FCN_FAULT_RANGE;
+        }
+        if (st->has_prev) {
+            const double d = fi - st->f_prev[i];
+            const int ended_frozen = st->n_same[i] >= sp->n_frozen;
+            if (fi == st->f_prev[i]) {
+                st->n_same[i] += 1.0;
+            } else {
+                st->n_same[i] = 0.0;
+                c &= ~FCN_FAULT_FROZEN;
+            }
+            /* the net length change since the reading last changed, as a force (Eq. 7); only
+               computed when it matters (the same value as the Python kernel's, which always
+               computes it) */
+            if (st->n_same[i] >= sp->n_frozen &&
+                k_c * fabs(st->l_prev[i] - st->l_anchor[i]) / st->l_prev[i] >= sp->df_frozen) {
+                c |= FCN_FAULT_FROZEN;
+            }
+            /* an event, not a state: set in the cycle of the jump only */
+            c &= ~FCN_FAULT_JUMP;
+            if (fabs(d) > sp->df_jump && !ended_frozen) {
+                c |= FCN_FAULT_JUMP;
+                st->f_pre[i] = st->f_prev[i];
+                st->jump[i] = d;
+            }
+        }
+        st->cause[i] = c;
+        mask |= c;
+    }
+    if (f_valid) {
+        st->lost_count = 0.0;
+    } else {
+        st->lost_count += 1.0;
+        if (st->lost_count >= sp->n_lost) {
+            mask |= FCN_FAULT_LOST;
+        }
+    }
+    return mask;
+}
+
+/* Python's max(0.0, x) and min(1.0, x) (the first argument unless the second is beyond it). */
+static double fcn_max0(double x)
+{
+    return x > 0.0 ? x : 0.0;
+}
+
+static double fcn_min1(double x)
+{
+    return x < 1.0 ? x : 1.0;
+}
+
+/* fcn_fmu.supervisor.transition_kernel: the mode of this cycle from the fault mask; beta_prev is
+   the beta applied in the previous cycle (held at a fault). Writes the event, its cable and
+   cause into out. */
+static int fcn_supervisor_transition(const FcnSupervisorParams *sp, FcnSupervisorState *st,
+                                     int mask, const double beta_prev[FCN_K], FcnOutput *out)
+{
+    int mode = st->mode;
+    int i, q;
+    out->event = FCN_EV_NONE;
+    out->event_cable = 0;
+    out->event_cause = 0;
+    if (mask != 0) {
+        st->healthy = 0.0;
+    } else {
+        st->healthy += 1.0;
+    }
+    if (mask != 0 && (mode == FCN_SUP_NORMAL || mode == FCN_SUP_RECOVER)) {
+        int cable = 0;
+        for (i = 0; i < FCN_M; i++) {
+            if (st->cause[i] != 0) {
+                cable = i + 1;
+                break;
+            }
+        }
+        out->event_cable = cable != 0 ? cable : 1;
+        out->event_cause = mask;
+        if (sp->on_fault == FCN_ON_FAULT_ERROR) {
+            out->event = FCN_EV_ERROR;
+            return mode;
+        }
+        for (q = 0; q < FCN_K; q++) {
+            st->beta_hold[q] = beta_prev[q];
+        }
+        if (sp->on_fault == FCN_ON_FAULT_FALLBACK) {
+            mode = FCN_SUP_FALLBACK;
+            st->s = fcn_max0(1.0 - sp->ramp_step); /* the ramp starts in the cycle of the fault */
+            out->event = FCN_EV_FALLBACK;
+        } else {
+            mode = FCN_SUP_HOLD;
+            out->event = FCN_EV_HOLD;
+        }
+    } else if (mode == FCN_SUP_FALLBACK || mode == FCN_SUP_HOLD) {
+        if (mode == FCN_SUP_FALLBACK) {
+            st->s = fcn_max0(st->s - sp->ramp_step);
+        }
+        if (st->healthy >= sp->n_recover && (mode == FCN_SUP_HOLD || st->s == 0.0)) {
+            for (q = 0; q < FCN_K; q++) {
+                st->beta_from[q] = mode == FCN_SUP_FALLBACK ? st->beta_hold[q] * st->s
+                                                            : st->beta_hold[q];
+            }
+            mode = FCN_SUP_RECOVER;
+            st->s = 0.0;
+            out->event = FCN_EV_RECOVER;
+        }
+    } else if (mode == FCN_SUP_RECOVER) {
+        st->s = fcn_min1(st->s + sp->ramp_step);
+        if (st->s == 1.0) {
+            mode = FCN_SUP_NORMAL;
+            out->event = FCN_EV_RESUMED;
+        }
+    }
+    st->mode = mode;
+    return mode;
+}
+
+/* fcn_fmu.supervisor.limit_offsets_kernel: the rate limit (the whole change scaled), then the
+   magnitude limit (per cable) on dl in place; 1 if one acted. */
+static int fcn_supervisor_limit(const FcnSupervisorParams *sp, const FcnSupervisorState *st,
+                                double dl[FCN_M])
+{
+    double worst = 0.0;
+    int i, limited = 0;
+    for (i = 0; i < FCN_M; i++) {
+        const double d = fabs(dl[i] - st->dl_prev[i]);
+        worst = d > worst ? d : worst;
+    }
+    if (worst > sp->dl_step_max) {
+        const double scale = sp->dl_step_max / worst;
+        for (i = 0; i < FCN_M; i++) {
+            dl[i] = st->dl_prev[i] + scale * (dl[i] - st->dl_prev[i]);
+        }
+        limited = 1;
+    }
+    for (i = 0; i < FCN_M; i++) {
+        if (dl[i] > sp->dl_max) {
+            dl[i] = sp->dl_max;
+            limited = 1;
+        } else if (dl[i] < -sp->dl_max) {
+            dl[i] = -sp->dl_max;
+            limited = 1;
+        }
+    }
+    return limited;
+}
+
+/* fcn_fmu.supervisor.track_kernel: remember f, l_cmd and dl; for a reading that changed in this
+   cycle, the commanded length it changed at (the anchor a frozen run's length change counts
+   from). */
+static void fcn_supervisor_track(FcnSupervisorState *st, const double f[FCN_M],
+                                 const double l_cmd[FCN_M], const double dl[FCN_M])
+{
+    int i;
+    for (i = 0; i < FCN_M; i++) {
+        if (st->n_same[i] == 0.0) {
+            st->l_anchor[i] = l_cmd[i];
+        }
+        st->f_prev[i] = f[i];
+        st->l_prev[i] = l_cmd[i];
+        st->dl_prev[i] = dl[i];
+    }
+    st->has_prev = 1;
+}
+
+/* fcn_fmu.supervisor.first_faulty_cable: the first cable with a latched cause, 1 if only LOST is
+   set, 0 if none. */
+static int fcn_supervisor_first_cable(const FcnSupervisorState *st, int mask)
+{
+    int i;
+    for (i = 0; i < FCN_M; i++) {
+        if (st->cause[i] != 0) {
+            return i + 1;
+        }
+    }
+    return mask != 0 ? 1 : 0;
 }
 
 static int fcn_all_finite(const double *x, int len)
@@ -684,15 +897,17 @@ static int fcn_all_finite(const double *x, int len)
 }
 
 FCN_API FcnStatus fcn_cycle(const FcnParams *p, FcnMemory *mem, const double x_des[6],
-                            const double f[FCN_M], double f_ref, FcnOutput *out, int *cable)
+                            const double f[FCN_M], double f_ref, int f_valid, FcnOutput *out,
+                            int *cable)
 {
     double l[FCN_M];
     double AT6[FCN_SPATIAL_N][FCN_M];
     double AT[FCN_N][FCN_M];
     double delta_l[FCN_M];
     double a2 = 0.0, b2 = 0.0;
-    int i, k;
+    int i, k, mask, mode, integrated = 0;
     FcnStatus status;
+    FcnSupervisorState *sup = &mem->sup;
     *cable = fcn_locked_coordinate(x_des);
     if (*cable != 0) {
         return FCN_LOCKED_POSE;
@@ -707,17 +922,65 @@ FCN_API FcnStatus fcn_cycle(const FcnParams *p, FcnMemory *mem, const double x_d
         return status;
     }
     out->p = fcn_force_correction(f, mem->N, f_ref, p->f_min, p->f_max, p->p_scale, out->alpha);
+    /* the supervisor (fcn_fmu.algorithm.fcn_cycle_kernel): detection, then the mode from the
+       causes; mem->beta is the beta applied in the last cycle, then in this one */
+    mask = fcn_supervisor_detect(&p->sup, sup, f, f_valid, p->k_c);
+    mode = fcn_supervisor_transition(&p->sup, sup, mask, mem->beta, out);
+    if (out->event == FCN_EV_ERROR) {
+        *cable = out->event_cable;
+        return FCN_FAULT;
+    }
+    out->limited = 0;
     if (p->enable_fcn) {
-        fcn_pid_step(p, mem, out->alpha, mem->beta);
+        double integral[FCN_K];
+        if (mode == FCN_SUP_RECOVER && out->event == FCN_EV_RECOVER) {
+            /* the PID restarts from zero, blended in from beta_from */
+            for (k = 0; k < FCN_K; k++) {
+                mem->integral[k] = 0.0;
+                mem->derivative[k] = 0.0;
+                mem->previous[k] = 0.0;
+            }
+            mem->has_previous = 0;
+        }
+        for (k = 0; k < FCN_K; k++) {
+            integral[k] = mem->integral[k];
+        }
+        integrated = f_valid && (mode == FCN_SUP_NORMAL || mode == FCN_SUP_RECOVER);
+        if (integrated && mode == FCN_SUP_NORMAL) {
+            fcn_pid_step(p, mem, out->alpha, mem->beta);
+        } else if (integrated) {
+            double beta_pid[FCN_K];
+            const double s = sup->s;
+            fcn_pid_step(p, mem, out->alpha, beta_pid);
+            for (k = 0; k < FCN_K; k++) {
+                mem->beta[k] = (1.0 - s) * sup->beta_from[k] + s * beta_pid[k];
+            }
+        } else if (mode == FCN_SUP_FALLBACK || mode == FCN_SUP_HOLD) {
+            const double s = mode == FCN_SUP_FALLBACK ? sup->s : 1.0;
+            for (k = 0; k < FCN_K; k++) {
+                mem->beta[k] = s * sup->beta_hold[k];
+            }
+        }
         fcn_length_offsets(l, mem->N, mem->beta, p->k_c, delta_l);
+        out->limited = fcn_supervisor_limit(&p->sup, sup, delta_l);
+        if (out->limited && integrated) {
+            for (k = 0; k < FCN_K; k++) {
+                mem->integral[k] = integral[k]; /* anti-windup: no integration while limited */
+            }
+        }
         for (i = 0; i < FCN_M; i++) {
             out->l_cmd[i] = l[i] + delta_l[i];
         }
     } else {
         for (i = 0; i < FCN_M; i++) {
             out->l_cmd[i] = l[i];
+            delta_l[i] = 0.0;
         }
     }
+    fcn_supervisor_track(sup, f, out->l_cmd, delta_l);
+    out->fault = mask;
+    out->fault_cable = fcn_supervisor_first_cable(sup, mask);
+    out->fcn_active = p->enable_fcn && (mode == FCN_SUP_NORMAL || mode == FCN_SUP_RECOVER);
     for (k = 0; k < FCN_K; k++) {
         out->beta[k] = mem->beta[k];
         a2 += out->alpha[k] * out->alpha[k];

@@ -4,6 +4,12 @@
  *   x_des --IK--> l, A^T --Alg. 1--> N --Alg. 2 (measured f)--> alpha --PID--> beta
  *         --Eq. 19--> Delta l,      l_cmd = l + Delta l
  *
+ * with the fault supervisor of fcn_fmu/supervisor.py (docs/faults.md) between Algorithm 2 and
+ * the PID: per-cable detection (range, frozen, jump; lost frames from f_valid), the reaction
+ * (fallback: beta ramped to 0 and the PID frozen; hold: beta held; error: FCN_FAULT), the
+ * recovery (the PID restarted and blended in), and the rate and magnitude limits of Delta l
+ * with anti-windup. Its state is part of FcnMemory; its per-cycle work is O(m).
+ *
  * The same mathematics as the Python reference fcn_fmu/algorithm.py and cdpr/kinematics.py,
  * operation for operation where that matters for the result (LAPACK's Householder conventions
  * for the nullspace basis, sums in index order), so that both give the same numbers to
@@ -109,6 +115,64 @@
 extern "C" {
 #endif
 
+/* The fault supervisor (fcn_fmu/supervisor.py, docs/faults.md): causes per cable, the bits of
+   the output `fault`; modes; the transitions (events) of a cycle; the reactions (on_fault). */
+#define FCN_FAULT_RANGE 1  /* reading < f_plausible_min or >= f_plausible_max */
+#define FCN_FAULT_FROZEN 2 /* bit-identical for n_frozen cycles while the cable is wound */
+#define FCN_FAULT_JUMP 4   /* a change of more than df_jump in one cycle (that cycle only) */
+#define FCN_FAULT_LOST 8   /* f_valid false for n_lost cycles */
+
+#define FCN_SUP_NORMAL 0
+#define FCN_SUP_FALLBACK 1
+#define FCN_SUP_HOLD 2
+#define FCN_SUP_RECOVER 3
+
+#define FCN_EV_NONE 0
+#define FCN_EV_FALLBACK 1
+#define FCN_EV_HOLD 2
+#define FCN_EV_RECOVER 3
+#define FCN_EV_RESUMED 4
+#define FCN_EV_ERROR 5
+
+#define FCN_ON_FAULT_FALLBACK 0
+#define FCN_ON_FAULT_HOLD 1
+#define FCN_ON_FAULT_ERROR 2
+
+/* The supervisor's parameters in the form of the Python kernel's array
+   (fcn_fmu.supervisor.SupervisorParams.array, SUP_PAR): counts as doubles, the ramp's step per
+   cycle, t_recover in cycles and the rate limit in m per cycle (fcn_supervisor_params). */
+typedef struct {
+    double f_plausible_min, f_plausible_max; /* N */
+    double n_frozen;                         /* cycles */
+    double df_frozen, df_jump;               /* N */
+    double n_lost;                           /* cycles */
+    int on_fault;                            /* FCN_ON_FAULT_* */
+    double ramp_step;                        /* T / t_fallback */
+    double n_recover;                        /* ceil(t_recover / T - 1e-9), cycles */
+    double dl_max;                           /* m */
+    double dl_step_max;                      /* dl_rate_max T, m */
+} FcnSupervisorParams;
+
+/* The supervisor's state (fcn_fmu.supervisor.supervisor_arrays; counters are doubles there and
+   here, so that they compare with the parameters exactly as in the Python kernel). */
+typedef struct {
+    int mode;                 /* FCN_SUP_* */
+    double s;                 /* ramp / blend coordinate, 0..1 */
+    double healthy;           /* cycles without any cause */
+    int has_prev;             /* 0 before the first cycle */
+    double lost_count;        /* consecutive cycles with f_valid false */
+    double beta_hold[FCN_K];  /* beta applied at the fault, N */
+    double beta_from[FCN_K];  /* beta the recovery blends from, N */
+    double f_prev[FCN_M];     /* last reading, N */
+    double l_prev[FCN_M];     /* last l_cmd, m */
+    double dl_prev[FCN_M];    /* last Delta l, m */
+    double n_same[FCN_M];     /* bit-identical readings in a row */
+    double l_anchor[FCN_M];   /* l_cmd when the reading last changed, m */
+    double f_pre[FCN_M];      /* reading before the last jump, N (diagnosis) */
+    double jump[FCN_M];       /* the last jump, N (diagnosis) */
+    int cause[FCN_M];         /* latched causes, FCN_FAULT_* bits */
+} FcnSupervisorState;
+
 /* The controller's data: robot geometry and settings, fixed during a run (all SI). */
 typedef struct {
     double a[FCN_M][3];           /* proximal anchors a_i in K0, m */
@@ -124,6 +188,7 @@ typedef struct {
     double f_min, f_max;          /* force limits (Eq. 4), N */
     double k_c;                   /* specific cable stiffness for Eq. 19, N */
     double T;                     /* sample time, s */
+    FcnSupervisorParams sup;      /* the fault supervisor's (fcn_supervisor_params) */
 } FcnParams;
 
 /* What the controller carries from cycle to cycle (the Z^-1 of Figure 3 and the PID state). */
@@ -134,7 +199,8 @@ typedef struct {
     double derivative[FCN_K];/* PID derivative D_k */
     double previous[FCN_K];  /* alpha_{k-1} */
     int has_previous;        /* 0 before the first PID step (D_0 = 0) */
-    double beta[FCN_K];      /* last PID output (0 while enable_fcn is off) */
+    double beta[FCN_K];      /* beta applied in the last cycle (0 while enable_fcn is off) */
+    FcnSupervisorState sup;  /* the fault supervisor's */
 } FcnMemory;
 
 /* One cycle's outputs. */
@@ -146,6 +212,13 @@ typedef struct {
     double f_mean;        /* mean cable force (Eq. 20), N */
     double alpha_norm;    /* |alpha|, N */
     double beta_norm;     /* |beta|, N */
+    int fault;            /* the cycle's fault causes, FCN_FAULT_* bits */
+    int fault_cable;      /* first cable with a latched cause (1-based; 1 if only LOST), 0 none */
+    int fcn_active;       /* FCN corrects the forces (enable_fcn, mode normal or recover) */
+    int limited;          /* a limit of Delta l acted */
+    int event;            /* the cycle's transition, FCN_EV_* */
+    int event_cable;      /* its cable (1-based) and causes */
+    int event_cause;
 } FcnOutput;
 
 /* Why a computation failed; *cable (1-based) names the cable where one is to blame. */
@@ -156,8 +229,10 @@ typedef enum {
     FCN_INSIDE_PULLEY,  /* pulley model: r + R b_i lies inside pulley i */
     FCN_RANK_DEFICIENT, /* A^T has rank < n: no nullspace of dimension m - n */
     FCN_NOT_FINITE,     /* a result is NaN or inf (inputs too large) */
-    FCN_LOCKED_POSE     /* a locked coordinate of the pose (planar: z, a, b) is not 0; *cable
+    FCN_LOCKED_POSE,    /* a locked coordinate of the pose (planar: z, a, b) is not 0; *cable
                            is its 1-based index in x_des */
+    FCN_FAULT           /* a fault with on_fault = error: out->event_cable and event_cause name
+                           it (*cable too) */
 } FcnStatus;
 
 /* R = R_x(phi_0) R_y(phi_1) R_z(phi_2), Cardan angles in rad (cdpr/pose.py). */
@@ -216,14 +291,25 @@ FCN_API void fcn_length_offsets(const double l[FCN_M], double N[FCN_M][FCN_K],
 /* Eq. 20: the mean cable force, N. */
 FCN_API double fcn_mean_force(const double f[FCN_M]);
 
-/* Forget N_old and the PID state (start of a run). */
+/* Forget N_old, the PID state and the supervisor's (start of a run). */
 FCN_API void fcn_memory_reset(FcnMemory *mem);
 
-/* One controller cycle: IK, Algorithm 1, Algorithm 2, PID, Eq. 19, at the spatial pose x_des
-   (a pose with a locked coordinate other than 0 is refused: FCN_LOCKED_POSE). On failure mem
-   may be partly updated and out is not written completely. */
+/* The supervisor's parameters from the FMU's (fcn_fmu.supervisor.SupervisorParams.array, the
+   same operations); they must have been checked (fcn_fmi2.c: as SupervisorParams.validated). */
+FCN_API void fcn_supervisor_params(FcnSupervisorParams *sp, double T, double f_plausible_min,
+                                   double f_plausible_max, double n_frozen, double df_frozen,
+                                   double df_jump, double n_lost, int on_fault,
+                                   double t_fallback, double t_recover, double dl_max,
+                                   double dl_rate_max);
+
+/* One controller cycle: IK, Algorithm 1, Algorithm 2, the fault supervisor, PID, Eq. 19 and the
+   limits of Delta l, at the spatial pose x_des (a pose with a locked coordinate other than 0 is
+   refused: FCN_LOCKED_POSE); f_valid 0: f is no new measurement (a lost frame). A fault with
+   on_fault = error returns FCN_FAULT. On failure mem may be partly updated and out is not
+   written completely. */
 FCN_API FcnStatus fcn_cycle(const FcnParams *p, FcnMemory *mem, const double x_des[6],
-                    const double f[FCN_M], double f_ref, FcnOutput *out, int *cable);
+                            const double f[FCN_M], double f_ref, int f_valid, FcnOutput *out,
+                            int *cable);
 
 #ifdef FCN_CORE_BINDINGS
 /* sizeof of the structures above, for bindings that mirror them (the tests' ctypes). */

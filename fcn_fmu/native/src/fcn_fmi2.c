@@ -25,13 +25,20 @@
  *     instances share nothing and nothing is allocated after fmi2Instantiate, so no failure
  *     can spoil another instance;
  *   - a non-finite Real is refused where it enters (fmi2SetReal), naming the variable;
+ *   - the fault supervisor (fcn_core.h): its parameters (f_plausible_min ... dl_rate_max,
+ *     on_fault) are checked at fmi2ExitInitializationMode as SupervisorParams.validated checks
+ *     them (same order and text); its transitions are logged once each, with the text of
+ *     fcn_fmu.supervisor.transition_message (fmi2Warning for a fault, fmi2OK for the recovery),
+ *     whether or not debug logging is on; on_fault = "error" makes fmi2DoStep fail with
+ *     fmi2Error naming the cause, the cable and its reading; its state is part of the FMU
+ *     state;
  *   - `robot_file` must stay empty: the robot is given by the parameters a[i,j], b[i,j],
  *     pulley_radius[i] and swivel_axis[i,j], whose start values are the robot file's the FMU
  *     was built from.
  *
  * Real time: after fmi2Instantiate nothing allocates memory (FMU states live in
  * FCN_FMU_STATE_SLOTS slots inside the instance), fmi2DoStep makes no OS call (the logger is
- * called on errors only), and every loop is bounded.
+ * called on errors and on the supervisor's transitions only), and every loop is bounded.
  *
  * Function names: plain fmi2* names, as a shared library needs. An importer that links several
  * source-code FMUs into one binary defines FMI2_FUNCTION_PREFIX (e.g. FcnControllerNative_)
@@ -68,9 +75,17 @@
    cut there; the full message was logged when the error happened). */
 #define FCN_ERROR_SIZE 512
 
-#define FCN_STATE_MAGIC "FCNSTAT2"
+#define FCN_STATE_MAGIC "FCNSTAT3"
 #define FCN_STATE_MAGIC_SIZE 8
 #define FCN_STATE_GUID_SIZE 64
+
+/* Longest value of the String parameter on_fault kept (a longer bad value is cut there for the
+   error message of fmi2ExitInitializationMode and for fmi2GetString). */
+#define FCN_ON_FAULT_SIZE 64
+
+/* on_fault: a value that is not one of fallback, hold, error (refused at
+   fmi2ExitInitializationMode, as fcn_fmu.supervisor.SupervisorParams.validated does) */
+#define FCN_ON_FAULT_INVALID (-1)
 
 typedef enum {
     FCN_MODE_INSTANTIATED = 1,
@@ -86,11 +101,15 @@ typedef enum {
    fmi2EnterInitializationMode) */
 #define FCN_GET_MODES (FCN_MODE_INITIALIZATION | FCN_MODE_STEP | FCN_MODE_TERMINATED)
 
-/* Everything an FMU state restores: all variable values and the controller's memory. */
+/* Everything an FMU state restores: all variable values and the controller's memory (with the
+   fault supervisor's state). */
 typedef struct {
     double real[FCN_NUM_VARIABLES]; /* Real variables by value reference (others unused) */
-    int enable_fcn;
+    int integer[FCN_NUM_VARIABLES]; /* Integer and Boolean variables by value reference (0/1 for
+                                       a Boolean; _error_code is read from `error`) */
     int kinematics;
+    int on_fault;                          /* FCN_ON_FAULT_* or FCN_ON_FAULT_INVALID */
+    char on_fault_text[FCN_ON_FAULT_SIZE]; /* the value set if FCN_ON_FAULT_INVALID */
     FcnParams params; /* checked copy of the parameters, built in fmi2ExitInitializationMode */
     FcnMemory memory;
     double time;
@@ -188,10 +207,14 @@ static void fcn_reset_values(FcnSnapshot *s)
     int vr;
     memset(s, 0, sizeof(*s));
     for (vr = 0; vr < FCN_NUM_VARIABLES; vr++) {
-        s->real[vr] = FCN_VARIABLES[vr].type == FCN_TYPE_REAL ? FCN_VARIABLES[vr].start : 0.0;
+        const int type = FCN_VARIABLES[vr].type;
+        s->real[vr] = type == FCN_TYPE_REAL ? FCN_VARIABLES[vr].start : 0.0;
+        s->integer[vr] = type == FCN_TYPE_INTEGER || type == FCN_TYPE_BOOLEAN
+                             ? (int)FCN_VARIABLES[vr].start
+                             : 0;
     }
-    s->enable_fcn = FCN_START_ENABLE_FCN;
     s->kinematics = FCN_START_KINEMATICS;
+    s->on_fault = FCN_START_ON_FAULT;
     fcn_memory_reset(&s->memory);
     s->mode = FCN_MODE_INSTANTIATED;
 }
@@ -346,6 +369,87 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c)
     return fmi2OK;
 }
 
+/* Python's repr of a float into buf (the shortest digits that read back as v; fixed notation
+   for 1e-4 <= |v| < 1e16, with ".0" for a whole number), so that a message names a value as the
+   Python FMU's does. */
+static const char *fcn_repr(double v, char buf[32])
+{
+    char e[32];
+    int digits, exp10;
+    if (!isfinite(v)) {
+        snprintf(buf, 32, "%s", isnan(v) ? "nan" : (v > 0.0 ? "inf" : "-inf"));
+        return buf;
+    }
+    if (v == 0.0) {
+        snprintf(buf, 32, "%s", signbit(v) ? "-0.0" : "0.0");
+        return buf;
+    }
+    for (digits = 1; digits < 17; digits++) {
+        snprintf(e, sizeof(e), "%.*e", digits - 1, v);
+        if (strtod(e, NULL) == v) {
+            break;
+        }
+    }
+    snprintf(e, sizeof(e), "%.*e", digits - 1, v);
+    exp10 = atoi(strchr(e, 'e') + 1);
+    if (exp10 < -4 || exp10 >= 16) {
+        snprintf(buf, 32, "%s", e); /* as Python: 1e-05, 1.5e+16 */
+    } else {
+        const int decimals = digits - 1 - exp10 > 0 ? digits - 1 - exp10 : 0;
+        snprintf(buf, 32, "%.*f", decimals, v);
+        if (strchr(buf, '.') == NULL) {
+            strcat(buf, ".0");
+        }
+    }
+    return buf;
+}
+
+/* fcn_fmu.supervisor.cause_names: the causes of a fault mask, e.g. "jump+frozen" ("none"). */
+static const char *fcn_cause_names(int mask, char buf[32])
+{
+    static const char *const names[4] = {"range", "frozen", "jump", "lost"};
+    int bit;
+    buf[0] = '\0';
+    for (bit = 0; bit < 4; bit++) {
+        if (mask & (1 << bit)) {
+            if (buf[0] != '\0') {
+                strcat(buf, "+");
+            }
+            strcat(buf, names[bit]);
+        }
+    }
+    if (buf[0] == '\0') {
+        strcat(buf, "none");
+    }
+    return buf;
+}
+
+static const char *const fcn_on_fault_names[3] = {"fallback", "hold", "error"};
+
+/* The log line of a cycle's transition (out->event != FCN_EV_NONE) at time t, once, as
+   fcn_fmu.slave.FcnController.fmu logs it (fcn_fmu.supervisor.transition_message): a fault with
+   fmi2Warning, the recovery with fmi2OK. The supervisor's transitions are logged whether or not
+   debug logging is on (as errors are): an engineer must learn that FCN stopped correcting. */
+static void fcn_log_transition(FcnInstance *inst, const FcnOutput *out, double t,
+                               const double f[FCN_M])
+{
+    char names[32];
+    const int cable = out->event_cable >= 1 && out->event_cable <= FCN_M ? out->event_cable : 1;
+    if (out->event == FCN_EV_FALLBACK || out->event == FCN_EV_HOLD) {
+        FCN_LOG(inst, fmi2Warning, "logStatusWarning",
+                "t = %.4f s: fault %s on cable %d (measured f[%d] = %.6g N): %s", t,
+                fcn_cause_names(out->event_cause, names), cable, cable, f[cable - 1],
+                out->event == FCN_EV_FALLBACK
+                    ? "falling back to inverse kinematics (beta ramped to 0)"
+                    : "holding beta");
+    } else if (out->event == FCN_EV_RECOVER) {
+        FCN_LOG(inst, fmi2OK, "logAll",
+                "t = %.4f s: no fault for t_recover: FCN resumes (blended in over t_fallback)", t);
+    } else if (out->event == FCN_EV_RESUMED) {
+        FCN_LOG(inst, fmi2OK, "logAll", "t = %.4f s: FCN fully active again", t);
+    }
+}
+
 /* The messages of the kinematic failures of fcn_core.c. */
 static void fcn_log_status(FcnInstance *inst, const char *where, FcnStatus status, int cable)
 {
@@ -386,6 +490,10 @@ static void fcn_log_status(FcnInstance *inst, const char *where, FcnStatus statu
                  where, i, coordinate[i - 1], x[i - 1], FCN_ROBOT_NAME, FCN_N);
         break;
     }
+    case FCN_FAULT:
+        /* fmi2DoStep reports a fault itself, with the cause and the reading; not reached */
+        FCN_FAIL(inst, "%s: fault on cable %d with on_fault = 'error'", where, cable);
+        break;
     case FCN_NOT_FINITE:
         FCN_FAIL(inst,
                  "%s: the controller cycle gave a NaN or inf at x_des = [%g, %g, %g, %g, %g, %g] "
@@ -436,7 +544,7 @@ static int fcn_build_params(FcnInstance *inst, const char *where)
     p->K_p = r[VR_K_P];
     p->K_i = r[VR_K_I];
     p->K_d = r[VR_K_D];
-    p->enable_fcn = inst->now.enable_fcn;
+    p->enable_fcn = inst->now.integer[VR_ENABLE_FCN];
     p->kinematics = inst->now.kinematics;
     p->has_pulleys = 0;
     for (i = 0; i < FCN_M; i++) {
@@ -477,6 +585,58 @@ static int fcn_build_params(FcnInstance *inst, const char *where)
             p->swivel_axis[i][j] /= norm; /* as cdpr.Robot: a unit axis */
         }
     }
+    return 1;
+}
+
+/* Check the fault supervisor's parameters as fcn_fmu.supervisor.SupervisorParams.validated does
+   (same order, same messages) and build inst->now.params.sup; 0 (and the error logged) if bad.
+   At fmi2ExitInitializationMode only, as FcnController.fmu (not for the outputs of
+   Initialization Mode, which do not depend on them). */
+static int fcn_build_supervisor(FcnInstance *inst, const char *where)
+{
+    static const struct {
+        int vr;
+        const char *name;
+        int zero_allowed; /* > 0 or >= 0 */
+    } positive[] = {{VR_DF_JUMP, "df_jump", 0},   {VR_DL_MAX, "dl_max", 0},
+                    {VR_DL_RATE_MAX, "dl_rate_max", 0}, {VR_T_FALLBACK, "t_fallback", 0},
+                    {VR_DF_FROZEN, "df_frozen", 1}, {VR_T_RECOVER, "t_recover", 1}};
+    const double *r = inst->now.real;
+    const int *n = inst->now.integer;
+    char a[32], b[32];
+    unsigned i;
+    if (inst->now.on_fault == FCN_ON_FAULT_INVALID) {
+        FCN_FAIL(inst, "%s: parameter on_fault must be one of fallback, hold, error, got '%s'",
+                 where, inst->now.on_fault_text);
+        return 0;
+    }
+    if (!(r[VR_F_PLAUSIBLE_MIN] < r[VR_F_PLAUSIBLE_MAX])) {
+        FCN_FAIL(inst, "%s: need f_plausible_min < f_plausible_max, got %s and %s", where,
+                 fcn_repr(r[VR_F_PLAUSIBLE_MIN], a), fcn_repr(r[VR_F_PLAUSIBLE_MAX], b));
+        return 0;
+    }
+    if (n[VR_N_FROZEN] < 1) {
+        FCN_FAIL(inst, "%s: parameter n_frozen must be an integer >= 1, got %d", where,
+                 n[VR_N_FROZEN]);
+        return 0;
+    }
+    if (n[VR_N_LOST] < 1) {
+        FCN_FAIL(inst, "%s: parameter n_lost must be an integer >= 1, got %d", where,
+                 n[VR_N_LOST]);
+        return 0;
+    }
+    for (i = 0; i < sizeof(positive) / sizeof(positive[0]); i++) {
+        const double v = r[positive[i].vr];
+        if (positive[i].zero_allowed ? !(v >= 0.0) : !(v > 0.0)) {
+            FCN_FAIL(inst, "%s: parameter %s must be %s 0, got %s", where, positive[i].name,
+                     positive[i].zero_allowed ? ">=" : ">", fcn_repr(v, a));
+            return 0;
+        }
+    }
+    fcn_supervisor_params(&inst->now.params.sup, inst->now.params.T, r[VR_F_PLAUSIBLE_MIN],
+                          r[VR_F_PLAUSIBLE_MAX], (double)n[VR_N_FROZEN], r[VR_DF_FROZEN],
+                          r[VR_DF_JUMP], (double)n[VR_N_LOST], inst->now.on_fault,
+                          r[VR_T_FALLBACK], r[VR_T_RECOVER], r[VR_DL_MAX], r[VR_DL_RATE_MAX]);
     return 1;
 }
 
@@ -529,6 +689,11 @@ static int fcn_initial_outputs(FcnInstance *inst, const char *where)
     r[VR_F_MEAN] = fcn_mean_force(&r[VR_F]);
     r[VR_ALPHA_NORM] = 0.0;
     r[VR_BETA_NORM] = 0.0;
+    /* the supervisor has seen nothing yet; FCN is active if enabled */
+    inst->now.integer[VR_FAULT] = 0;
+    inst->now.integer[VR_FAULT_CABLE] = 0;
+    inst->now.integer[VR_FCN_ACTIVE] = inst->now.integer[VR_ENABLE_FCN];
+    inst->now.integer[VR_LIMITED] = 0;
     inst->now.outputs_stale = 0;
     return 1;
 }
@@ -540,7 +705,8 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c)
         return fmi2Error;
     }
     /* always recomputed: the parameters are final now, and the step's FcnParams come from here */
-    if (!fcn_initial_outputs(inst, "fmi2ExitInitializationMode")) {
+    if (!fcn_initial_outputs(inst, "fmi2ExitInitializationMode") ||
+        !fcn_build_supervisor(inst, "fmi2ExitInitializationMode")) {
         return fmi2Error;
     }
     fcn_memory_reset(&inst->now.memory);
@@ -639,6 +805,24 @@ static int fcn_check_settable(FcnInstance *inst, const char *f, fmi2ValueReferen
         }                                                                          \
     } while (0)
 
+/* Initialization Mode: outputs from what was set so far (computed when one is first asked for
+   after a change). Not in the error state: its values are the diagnostics of the failure.
+   0 (and the error logged) if that computation fails. */
+static int fcn_refresh_initial_outputs(FcnInstance *inst, const fmi2ValueReference vr[],
+                                       size_t nvr, const char *what)
+{
+    size_t i;
+    if (inst->now.mode == FCN_MODE_INITIALIZATION && inst->now.outputs_stale &&
+        !inst->now.error) {
+        for (i = 0; i < nvr; i++) {
+            if (FCN_VARIABLES[vr[i]].causality == FCN_CAUSALITY_OUTPUT) {
+                return fcn_initial_outputs(inst, what);
+            }
+        }
+    }
+    return 1;
+}
+
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                        fmi2Real value[])
 {
@@ -653,18 +837,8 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
             return fmi2Error;
         }
     }
-    /* Initialization Mode: outputs from what was set so far (computed when first asked for
-       after a change). Not in the error state: its values are the diagnostics of the failure. */
-    if (inst->now.mode == FCN_MODE_INITIALIZATION && inst->now.outputs_stale &&
-        !inst->now.error) {
-        for (i = 0; i < nvr; i++) {
-            if (FCN_VARIABLES[vr[i]].causality == FCN_CAUSALITY_OUTPUT) {
-                if (!fcn_initial_outputs(inst, "fmi2GetReal (Initialization Mode)")) {
-                    return fmi2Error;
-                }
-                break;
-            }
-        }
+    if (!fcn_refresh_initial_outputs(inst, vr, nvr, "fmi2GetReal (Initialization Mode)")) {
+        return fmi2Error;
     }
     for (i = 0; i < nvr; i++) {
         value[i] = inst->now.real[vr[i]];
@@ -685,7 +859,12 @@ fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
         if (!fcn_check_vr(inst, "fmi2GetInteger", vr[i], FCN_TYPE_INTEGER)) {
             return fmi2Error;
         }
-        value[i] = inst->now.error ? 1 : 0; /* _error_code, the only Integer */
+    }
+    if (!fcn_refresh_initial_outputs(inst, vr, nvr, "fmi2GetInteger (Initialization Mode)")) {
+        return fmi2Error;
+    }
+    for (i = 0; i < nvr; i++) {
+        value[i] = vr[i] == VR_ERROR_CODE ? (inst->now.error ? 1 : 0) : inst->now.integer[vr[i]];
     }
     return fmi2OK;
 }
@@ -703,7 +882,12 @@ fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
         if (!fcn_check_vr(inst, "fmi2GetBoolean", vr[i], FCN_TYPE_BOOLEAN)) {
             return fmi2Error;
         }
-        value[i] = inst->now.enable_fcn ? fmi2True : fmi2False; /* the only Boolean */
+    }
+    if (!fcn_refresh_initial_outputs(inst, vr, nvr, "fmi2GetBoolean (Initialization Mode)")) {
+        return fmi2Error;
+    }
+    for (i = 0; i < nvr; i++) {
+        value[i] = inst->now.integer[vr[i]] ? fmi2True : fmi2False;
     }
     return fmi2OK;
 }
@@ -723,6 +907,10 @@ fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
         }
         if (vr[i] == VR_KINEMATICS) {
             value[i] = inst->now.kinematics == FCN_KINEMATICS_POINT ? "point" : "pulley";
+        } else if (vr[i] == VR_ON_FAULT) {
+            value[i] = inst->now.on_fault == FCN_ON_FAULT_INVALID
+                           ? inst->now.on_fault_text
+                           : fcn_on_fault_names[inst->now.on_fault];
         } else {
             value[i] = ""; /* robot_file */
         }
@@ -769,12 +957,15 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
     }
     FCN_CHECK_ARRAYS(inst, "fmi2SetInteger");
     for (i = 0; i < nvr; i++) {
-        /* the only Integer is the local _error_code: this always refuses */
         if (!fcn_check_vr(inst, "fmi2SetInteger", vr[i], FCN_TYPE_INTEGER) ||
             !fcn_check_settable(inst, "fmi2SetInteger", vr[i])) {
             return fmi2Error;
         }
     }
+    for (i = 0; i < nvr; i++) {
+        inst->now.integer[vr[i]] = value[i]; /* parameters n_frozen, n_lost */
+    }
+    inst->now.outputs_stale = 1;
     return fmi2OK;
 }
 
@@ -794,7 +985,7 @@ fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
         }
     }
     for (i = 0; i < nvr; i++) {
-        inst->now.enable_fcn = value[i] ? 1 : 0; /* the only Boolean */
+        inst->now.integer[vr[i]] = value[i] ? 1 : 0; /* enable_fcn, f_valid */
     }
     inst->now.outputs_stale = 1;
     return fmi2OK;
@@ -806,6 +997,8 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
     FcnInstance *inst = fcn_enter(c, "fmi2SetString", FCN_ANY_MODE, 0);
     size_t i;
     int kinematics = inst != NULL ? inst->now.kinematics : 0;
+    int on_fault = inst != NULL ? inst->now.on_fault : 0;
+    const char *on_fault_text = NULL;
     if (inst == NULL) {
         return fmi2Error;
     }
@@ -827,6 +1020,16 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
                          value[i] != NULL ? value[i] : "(NULL)");
                 return fmi2Error;
             }
+        } else if (vr[i] == VR_ON_FAULT) {
+            /* a bad value is refused at fmi2ExitInitializationMode, as FcnController.fmu does */
+            int j;
+            on_fault = FCN_ON_FAULT_INVALID;
+            on_fault_text = value[i] != NULL ? value[i] : "(NULL)";
+            for (j = 0; j < 3; j++) {
+                if (value[i] != NULL && strcmp(value[i], fcn_on_fault_names[j]) == 0) {
+                    on_fault = j;
+                }
+            }
         } else if (value[i] != NULL && value[i][0] != '\0') {
             FCN_FAIL(inst,
                      "fmi2SetString: parameter robot_file must be empty, got '%s': %s takes the "
@@ -839,6 +1042,11 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
         }
     }
     inst->now.kinematics = kinematics;
+    inst->now.on_fault = on_fault;
+    if (on_fault_text != NULL) {
+        memset(inst->now.on_fault_text, 0, sizeof(inst->now.on_fault_text));
+        strncpy(inst->now.on_fault_text, on_fault_text, sizeof(inst->now.on_fault_text) - 1);
+    }
     inst->now.outputs_stale = 1;
     return fmi2OK;
 }
@@ -992,6 +1200,27 @@ static int fcn_flag(int v)
     return v == 0 || v == 1;
 }
 
+/* The supervisor's state is one fcn_cycle can have left (guards against corrupt bytes). */
+static int fcn_supervisor_state_valid(const FcnSupervisorState *st)
+{
+    int i;
+    if (!(st->mode >= FCN_SUP_NORMAL && st->mode <= FCN_SUP_RECOVER) || !fcn_flag(st->has_prev) ||
+        !(st->s >= 0.0 && st->s <= 1.0) || !(st->healthy >= 0.0) || !(st->lost_count >= 0.0) ||
+        !fcn_all_finite(st->beta_hold, FCN_K) || !fcn_all_finite(st->beta_from, FCN_K) ||
+        !fcn_all_finite(st->f_prev, FCN_M) || !fcn_all_finite(st->l_prev, FCN_M) ||
+        !fcn_all_finite(st->dl_prev, FCN_M) || !fcn_all_finite(st->n_same, FCN_M) ||
+        !fcn_all_finite(st->l_anchor, FCN_M) || !fcn_all_finite(st->f_pre, FCN_M) ||
+        !fcn_all_finite(st->jump, FCN_M)) {
+        return 0;
+    }
+    for (i = 0; i < FCN_M; i++) {
+        if (st->cause[i] < 0 || st->cause[i] > 15) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
 /* A deserialized snapshot is one this FMU can have produced (guards against corrupt bytes). */
 static int fcn_snapshot_valid(const FcnSnapshot *s)
 {
@@ -1000,14 +1229,21 @@ static int fcn_snapshot_valid(const FcnSnapshot *s)
           s->mode == FCN_MODE_STEP || s->mode == FCN_MODE_TERMINATED) ||
         !fcn_flag(s->error) || !fcn_flag(s->outputs_stale) ||
         memchr(s->first_error, '\0', sizeof(s->first_error)) == NULL ||
-        !fcn_flag(s->enable_fcn) || !fcn_flag(s->memory.has_N) ||
+        !fcn_flag(s->memory.has_N) ||
         !fcn_flag(s->memory.has_previous) ||
         !(s->kinematics == FCN_KINEMATICS_POINT || s->kinematics == FCN_KINEMATICS_PULLEY) ||
         !isfinite(s->time)) {
         return 0;
     }
+    if (!(s->on_fault == FCN_ON_FAULT_INVALID ||
+          (s->on_fault >= 0 && s->on_fault < 3)) ||
+        memchr(s->on_fault_text, '\0', sizeof(s->on_fault_text)) == NULL ||
+        !fcn_supervisor_state_valid(&s->memory.sup)) {
+        return 0;
+    }
     for (vr = 0; vr < FCN_NUM_VARIABLES; vr++) {
-        if (!isfinite(s->real[vr])) {
+        if (!isfinite(s->real[vr]) ||
+            (FCN_VARIABLES[vr].type == FCN_TYPE_BOOLEAN && !fcn_flag(s->integer[vr]))) {
             return 0;
         }
     }
@@ -1120,7 +1356,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     double f[FCN_M];
     double f_ref, T, n;
     long cycles, k;
-    int i, cable = 0;
+    int i, f_valid, cable = 0;
     FcnOutput out;
     (void)noSetFMUStatePriorToCurrentPoint;
     if (inst == NULL) {
@@ -1153,12 +1389,27 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
         f[i] = inst->now.real[VR_F + i];
     }
     f_ref = inst->now.real[VR_F_REF];
+    f_valid = inst->now.integer[VR_F_VALID];
     for (k = 0; k < cycles; k++) {
-        const FcnStatus status =
-            fcn_cycle(&inst->now.params, &inst->now.memory, x_des, f, f_ref, &out, &cable);
+        const FcnStatus status = fcn_cycle(&inst->now.params, &inst->now.memory, x_des, f, f_ref,
+                                           f_valid, &out, &cable);
+        if (status == FCN_FAULT) {
+            /* fcn_fmu.algorithm.FcnController.step's FaultError */
+            char names[32], value[32];
+            FCN_FAIL(inst,
+                     "fmi2DoStep: t = %.4f s: fault %s on cable %d with on_fault = 'error' "
+                     "(measured f[%d] = %s N)",
+                     currentCommunicationPoint + (double)(k + 1) * T,
+                     fcn_cause_names(out.event_cause, names), cable, cable,
+                     fcn_repr(f[cable - 1], value));
+            return fmi2Error;
+        }
         if (status != FCN_OK) {
             fcn_log_status(inst, "fmi2DoStep", status, cable);
             return fmi2Error;
+        }
+        if (out.event != FCN_EV_NONE) {
+            fcn_log_transition(inst, &out, currentCommunicationPoint + (double)(k + 1) * T, f);
         }
     }
     for (i = 0; i < FCN_M; i++) {
@@ -1172,6 +1423,10 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     inst->now.real[VR_F_MEAN] = out.f_mean;
     inst->now.real[VR_ALPHA_NORM] = out.alpha_norm;
     inst->now.real[VR_BETA_NORM] = out.beta_norm;
+    inst->now.integer[VR_FAULT] = out.fault;
+    inst->now.integer[VR_FAULT_CABLE] = out.fault_cable;
+    inst->now.integer[VR_FCN_ACTIVE] = out.fcn_active;
+    inst->now.integer[VR_LIMITED] = out.limited;
     inst->now.time = currentCommunicationPoint + h;
     return fmi2OK;
 }

@@ -85,10 +85,12 @@ static void motion(double t, double x[6], double f[FCN_M])
             x[i] = 0.0;
         }
     }
-    /* the swing in units of the force range / 15 (1 N on the IPAnema Mini's 10 .. 25 N) */
+    /* the swing in units of the force range / 15 (1 N on the IPAnema Mini's 10 .. 25 N): from
+       3 to 12 and back every second, smoothly (a step would be a jump the fault supervisor
+       answers with its fallback, and the bench would not time the full cycle) */
     const double unit = (inst_start(VR_F_MAX) - inst_start(VR_F_MIN)) / 15.0;
     for (i = 0; i < FCN_M; i++) {
-        const double swing = (fmod(t, 1.0) < 0.5 ? 3.0 : 12.0) * unit;
+        const double swing = (7.5 - 4.5 * cos(6.283185307179586 * t)) * unit;
         f[i] = F_REF + swing * sin(3.0 * t + 0.7 * i);
     }
 }
@@ -240,6 +242,81 @@ static void exercise(long steps)
     CHECK(fmi2ExitInitializationMode(c) == fmi2OK, "exit init again");
     CHECK(step(c, 0.0, out), "step after reset");
     CHECK(fmi2Terminate(c) == fmi2OK, "fmi2Terminate");
+    fmi2FreeInstance(c);
+
+    /* the fault supervisor: lost frames (f_valid false) make it fall back, then it recovers;
+       an FMU state taken during the fault restores the fallback */
+    c = start("faults");
+    {
+        const fmi2ValueReference times[2] = {VR_T_RECOVER, VR_T_FALLBACK};
+        const fmi2Real fast[2] = {0.02, 0.01}; /* s: 20 cycles healthy, 10-cycle ramps */
+        const fmi2ValueReference int_vr[2] = {VR_FAULT, VR_FAULT_CABLE};
+        const fmi2ValueReference bool_vr[2] = {VR_FCN_ACTIVE, VR_LIMITED};
+        fmi2Integer flags[2] = {0, 0};
+        fmi2Boolean active[2] = {fmi2False, fmi2False};
+        fmi2Boolean valid = fmi2False;
+        CHECK(fmi2SetReal(c, times, 2, fast) == fmi2OK, "t_recover, t_fallback");
+        CHECK(set_inputs(c, 0.0) == fmi2OK && fmi2ExitInitializationMode(c) == fmi2OK,
+              "exit init (faults)");
+        ok = 1;
+        for (k = 0; k < 10 && ok; k++) {
+            ok = step(c, k * 1e-3, out);
+        }
+        vr = VR_F_VALID;
+        CHECK(fmi2SetBoolean(c, &vr, 1, &valid) == fmi2OK, "f_valid false");
+        for (k = 10; k < 20 && ok; k++) {
+            ok = step(c, k * 1e-3, out);
+        }
+        CHECK(ok && fmi2GetInteger(c, int_vr, 2, flags) == fmi2OK &&
+                  flags[0] == FCN_FAULT_LOST && flags[1] == 1,
+              "lost frames: fault lost, on cable 1");
+        CHECK(fmi2GetBoolean(c, bool_vr, 2, active) == fmi2OK && !active[0], "fell back");
+        state = NULL;
+        CHECK(fmi2GetFMUstate(c, &state) == fmi2OK, "state during the fault");
+        valid = fmi2True;
+        CHECK(fmi2SetBoolean(c, &vr, 1, &valid) == fmi2OK, "f_valid true");
+        for (k = 20; k < 80 && ok; k++) {
+            ok = step(c, k * 1e-3, out);
+        }
+        CHECK(ok && fmi2GetBoolean(c, bool_vr, 2, active) == fmi2OK && active[0],
+              "recovered: FCN active");
+        CHECK(fmi2SetFMUstate(c, state) == fmi2OK &&
+                  fmi2GetBoolean(c, bool_vr, 2, active) == fmi2OK && !active[0],
+              "the state restores the fallback");
+        CHECK(step(c, 20e-3, out), "step from the restored state");
+        CHECK(fmi2FreeFMUstate(c, &state) == fmi2OK, "free the state");
+        CHECK(fmi2Terminate(c) == fmi2OK, "fmi2Terminate (faults)");
+    }
+    fmi2FreeInstance(c);
+
+    c = start("on_fault_error");
+    {
+        fmi2Boolean valid = fmi2False;
+        vr = VR_ON_FAULT;
+        text = "error";
+        CHECK(fmi2SetString(c, &vr, 1, &text) == fmi2OK, "on_fault error");
+        CHECK(fmi2ExitInitializationMode(c) == fmi2OK, "exit init (on_fault error)");
+        vr = VR_F_VALID;
+        CHECK(fmi2SetBoolean(c, &vr, 1, &valid) == fmi2OK, "f_valid false");
+        CHECK(step(c, 0.0, out) && step(c, 1e-3, out), "two lost frames are no fault yet");
+        EXPECT_ERROR(fmi2DoStep(c, 2e-3, 1e-3, fmi2True), "fault with on_fault = error");
+    }
+    fmi2FreeInstance(c);
+
+    c = start("bad_on_fault");
+    vr = VR_ON_FAULT;
+    text = "stop";
+    CHECK(fmi2SetString(c, &vr, 1, &text) == fmi2OK, "on_fault stop (checked at exit)");
+    CHECK(fmi2GetString(c, &vr, 1, &text) == fmi2OK && strcmp(text, "stop") == 0,
+          "on_fault reads back");
+    EXPECT_ERROR(fmi2ExitInitializationMode(c), "on_fault not fallback, hold or error");
+    fmi2FreeInstance(c);
+
+    c = start("n_frozen_zero");
+    vr = VR_N_FROZEN;
+    code = 0;
+    CHECK(fmi2SetInteger(c, &vr, 1, &code) == fmi2OK, "n_frozen 0");
+    EXPECT_ERROR(fmi2ExitInitializationMode(c), "n_frozen < 1");
     fmi2FreeInstance(c);
 
     /* bad inputs and parameters, each on its own instance */
@@ -414,13 +491,13 @@ static void timing(long cycles)
     fcn_memory_reset(&memory);
     for (k = 0; k < 1000; k++) { /* warm-up */
         motion(k * 1e-3, x, f);
-        fcn_cycle(&inst->now.params, &memory, x, f, F_REF, &out, &cable);
+        fcn_cycle(&inst->now.params, &memory, x, f, F_REF, 1, &out, &cable);
     }
     for (k = 0; k < cycles; k++) {
         double t0;
         motion(k * 1e-3, x, f);
         t0 = now_us();
-        if (fcn_cycle(&inst->now.params, &memory, x, f, F_REF, &out, &cable) != FCN_OK) {
+        if (fcn_cycle(&inst->now.params, &memory, x, f, F_REF, 1, &out, &cable) != FCN_OK) {
             CHECK(0, "fcn_cycle in the timing loop");
             break;
         }

@@ -45,9 +45,46 @@ def compile_core(m: int, folder: Path, *, jacobi: bool = False, n: int = 6) -> c
     return ctypes.CDLL(str(out))
 
 
+# fcn_core.h's FcnSupervisorParams (fcn_fmu.supervisor.SUP_PAR, on_fault an int)
+SUP_FIELDS = (
+    ("f_plausible_min", D),
+    ("f_plausible_max", D),
+    ("n_frozen", D),
+    ("df_frozen", D),
+    ("df_jump", D),
+    ("n_lost", D),
+    ("on_fault", I),
+    ("ramp_step", D),
+    ("n_recover", D),
+    ("dl_max", D),
+    ("dl_step_max", D),
+)
+# fcn_core.h's FcnOutput after the Reals: fcn_fmu.supervisor.SUP_OUT
+OUTPUT_FLAGS = ("fault", "fault_cable", "fcn_active", "limited", "event", "event_cable")
+OUTPUT_FLAGS += ("event_cause",)
+
+
 def _structs(m: int, n: int = 6) -> tuple[type, type, type]:
     k = m - n
     scalars = ("K_p", "K_i", "K_d", "T_f", "p_scale", "f_min", "f_max", "k_c", "T")
+
+    class SupervisorParams(ctypes.Structure):
+        _fields_ = list(SUP_FIELDS)
+
+    class SupervisorState(ctypes.Structure):
+        _fields_ = [
+            ("mode", I),
+            ("s", D),
+            ("healthy", D),
+            ("has_prev", I),
+            ("lost_count", D),
+            ("beta_hold", D * k),
+            ("beta_from", D * k),
+            *((name, D * m) for name in ("f_prev", "l_prev", "dl_prev", "n_same", "l_anchor")),
+            ("f_pre", D * m),
+            ("jump", D * m),
+            ("cause", I * m),
+        ]
 
     class Params(ctypes.Structure):
         _fields_ = [
@@ -59,6 +96,7 @@ def _structs(m: int, n: int = 6) -> tuple[type, type, type]:
             ("kinematics", I),
             ("enable_fcn", I),
             *((name, D) for name in scalars),
+            ("sup", SupervisorParams),
         ]
 
     class Memory(ctypes.Structure):
@@ -70,6 +108,7 @@ def _structs(m: int, n: int = 6) -> tuple[type, type, type]:
             ("previous", D * k),
             ("has_previous", I),
             ("beta", D * k),
+            ("sup", SupervisorState),
         ]
 
     class Output(ctypes.Structure):
@@ -81,6 +120,7 @@ def _structs(m: int, n: int = 6) -> tuple[type, type, type]:
             ("f_mean", D),
             ("alpha_norm", D),
             ("beta_norm", D),
+            *((name, I) for name in OUTPUT_FLAGS),
         ]
 
     return Params, Memory, Output
@@ -88,7 +128,9 @@ def _structs(m: int, n: int = 6) -> tuple[type, type, type]:
 
 class CoreController:
     """fcn_cycle with the settings fcn_fmu.algorithm.FcnController takes (same keywords and
-    defaults: the paper's gains, the robot file's force limits, k_c and cycle time)."""
+    defaults: the paper's gains, the robot file's force limits, k_c and cycle time, and the
+    supervisor's parameters, by default SupervisorParams.defaults for the home lengths of the
+    kinematic model, as FcnController takes them)."""
 
     def __init__(
         self,
@@ -98,9 +140,12 @@ class CoreController:
         kinematics: str = "pulley",
         enable_fcn: bool = True,
         T_f: float = 0.0,
+        supervisor: object | None = None,
         **settings: float,
     ) -> None:
+        from cdpr import inverse_kinematics
         from fcn_fmu.algorithm import PAPER_GAINS
+        from fcn_fmu.supervisor import ON_FAULT, SupervisorParams
 
         values = {
             **PAPER_GAINS,
@@ -132,18 +177,40 @@ class CoreController:
         for name in ("K_p", "K_i", "K_d", "p_scale", "f_min", "f_max", "k_c"):
             setattr(p, name, float(values[name]))
         p.T = float(values["sample_time"])
+        if supervisor is None:
+            l_home = inverse_kinematics(robot, robot.spatial_pose(robot.home), "pulley").l
+            supervisor = SupervisorParams.defaults(robot, l_home)
+        sup = supervisor.validated()
+        lib.fcn_supervisor_params.argtypes = [ctypes.c_void_p, *([D] * 7), I, *([D] * 4)]
+        lib.fcn_supervisor_params(
+            ctypes.byref(p.sup),
+            p.T,
+            sup.f_plausible_min,
+            sup.f_plausible_max,
+            float(sup.n_frozen),
+            sup.df_frozen,
+            sup.df_jump,
+            float(sup.n_lost),
+            ON_FAULT.index(sup.on_fault),
+            sup.t_fallback,
+            sup.t_recover,
+            sup.dl_max,
+            sup.dl_rate_max,
+        )
         self.params, self.memory, self.output = p, Memory(), Output()
         self.cable = ctypes.c_int()
         lib.fcn_memory_reset(ctypes.byref(self.memory))
 
-    def step(self, x: np.ndarray, f: np.ndarray, f_ref: float) -> tuple:
-        """One cycle: (l_cmd, alpha, beta, p, f_mean); raises on a failing status."""
+    def step(self, x: np.ndarray, f: np.ndarray, f_ref: float, f_valid: bool = True) -> tuple:
+        """One cycle: (l_cmd, alpha, beta, p, f_mean); raises on a failing status. The
+        supervisor's outputs: :meth:`flags`."""
         status = self.lib.fcn_cycle(
             ctypes.byref(self.params),
             ctypes.byref(self.memory),
             (D * 6)(*x),
             (D * self.m)(*f),
             D(f_ref),
+            I(int(bool(f_valid))),
             ctypes.byref(self.output),
             ctypes.byref(self.cable),
         )
@@ -151,3 +218,7 @@ class CoreController:
             raise RuntimeError(f"fcn_cycle failed with status {status} (cable {self.cable.value})")
         o = self.output
         return np.array(o.l_cmd), np.array(o.alpha), np.array(o.beta), o.p, o.f_mean
+
+    def flags(self) -> tuple[int, ...]:
+        """The last cycle's supervisor outputs (:data:`OUTPUT_FLAGS`)."""
+        return tuple(int(getattr(self.output, name)) for name in OUTPUT_FLAGS)

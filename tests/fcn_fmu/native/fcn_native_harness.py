@@ -73,8 +73,10 @@ def output_names(m: int, k: int) -> list[str]:
 
 def motion_inputs(steps: int, dt: float, m: int = 8, *, f_ref: float = 17.5) -> Inputs:
     """x_des(t): a 3-D motion with rotations inside the IPAnema Mini's workspace; f(t): forces
-    around f_ref that stay inside [10, 25] N in the first half of every 0.2 s (p = 1) and leave
-    it in the second half (p > 1)."""
+    around f_ref whose swing rises from 3 N to 12 N and falls back every 0.2 s, so that they
+    stay inside [10, 25] N half of the time (p = 1) and leave it the other half (p > 1). The
+    swing changes smoothly (under 0.6 N per 1 ms cycle): a step in it would be a jump that the
+    fault supervisor answers with its fallback, and the runs would not test plain FCN."""
     t = np.arange(steps) * dt
     x = np.zeros((steps, 6))
     x[:, 0] = 0.05 * np.sin(2 * np.pi * 2.0 * t)
@@ -83,7 +85,7 @@ def motion_inputs(steps: int, dt: float, m: int = 8, *, f_ref: float = 17.5) -> 
     x[:, 3] = 0.05 * np.sin(2 * np.pi * 0.7 * t)
     x[:, 4] = 0.03 * t
     x[:, 5] = -0.1 * np.sin(2 * np.pi * t)
-    swing = np.where((t % 0.2) < 0.1, 3.0, 12.0)
+    swing = 7.5 - 4.5 * np.cos(2 * np.pi * 5.0 * t)
     f = f_ref + swing[:, None] * np.sin(2 * np.pi * 5.0 * t[:, None] + 0.7 * np.arange(m))
     return Inputs(x, f, np.full(steps, f_ref))
 

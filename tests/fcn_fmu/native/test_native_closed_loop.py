@@ -135,6 +135,68 @@ def test_closed_loop_forces_equal_the_python_controllers(fmu_dir: Path, label: s
         assert np.allclose(native[name], python[name], rtol=0.0, atol=1e-9), name
 
 
+# fault runs (issue 22, item 6): CdprPlant.fmu's injected sensor faults on the disturbance run,
+# the controller's supervisor reacting (fallback or hold) and recovering (t_recover shortened so
+# that the recovery falls inside the shortened run)
+_FAST = {"Controller.t_recover": 0.1, "Controller.t_fallback": 0.05}
+FAULT_RUNS = {
+    "dead sensor 3, fallback": {
+        **_FAST,
+        "Plant.fault_type": "dead",
+        "Plant.fault_cable": 3,
+        "Plant.fault_t_start": 0.5,
+        "Plant.fault_t_end": 0.6,
+    },
+    "stuck sensor 2, hold": {
+        **_FAST,
+        "Controller.on_fault": "hold",
+        "Plant.fault_type": "stuck",
+        "Plant.fault_cable": 2,
+        "Plant.fault_t_start": 0.45,
+        "Plant.fault_t_end": 0.6,
+    },
+    "noisy sensor 5, fallback": {
+        **_FAST,
+        "Plant.fault_type": "noisy",
+        "Plant.fault_cable": 5,
+        "Plant.fault_value": 3.0,
+        "Plant.fault_seed": 3,
+        "Plant.fault_t_start": 0.5,
+        "Plant.fault_t_end": 0.7,
+    },
+    "saturated sensor 6, fallback": {
+        **_FAST,
+        "Plant.fault_type": "saturate",
+        "Plant.fault_cable": 6,
+        "Plant.fault_value": 120.0,
+        "Plant.fault_t_start": 0.5,
+        "Plant.fault_t_end": 0.55,
+    },
+}
+
+
+@pytest.mark.parametrize("label", list(FAULT_RUNS))
+def test_closed_loop_fault_runs_equal_the_python_controllers(fmu_dir: Path, label: str) -> None:
+    """The 1e-9 N of issue 14 on runs with a faulty sensor: the plant's forces and every
+    controller output (fault, fault_cable, fcn_active, limited, l_cmd, ...) of every sample."""
+    parameters = FAULT_RUNS[label]
+    run = RUNS["disturbance r1 fcn"]
+    _, python = run(_settings(fmu_dir, parameters=parameters))
+    _, native = run(_settings(fmu_dir, parameters=parameters, controller_fmu="native"))
+    assert native.names == python.names and native.data.shape == python.data.shape
+    fault = python["Controller.fault"]
+    assert np.any(fault != 0), "the supervisor must see the fault"
+    assert not np.all(python["Controller.fcn_active"]) and python["Controller.fcn_active"][-1]
+    f = python.vector("Plant", "f")
+    df = float(np.max(np.abs(native.vector("Plant", "f") - f)))
+    print(f"{label}: max |df| = {df:.3g} N over {len(f)} samples")
+    assert df <= TOL_N
+    for name in _controller_columns(python):
+        assert np.allclose(native[name], python[name], rtol=0.0, atol=1e-9), name
+    for name in ("fault", "fault_cable", "fcn_active", "limited"):
+        np.testing.assert_array_equal(native[f"Controller.{name}"], python[f"Controller.{name}"])
+
+
 def _cli(*argv: str) -> tuple[int, str, str]:
     from sims.cli import main
 

@@ -37,6 +37,24 @@ def _outputs(md) -> list[str]:
     return [v.name for v in md.modelVariables if v.causality == "output"]
 
 
+def _values(inst: Opened, names: list[str]) -> list[float]:
+    """The values of variables of any type but String, each read with its getter (in order)."""
+    getters = {"Real": inst.slave.getReal, "Integer": inst.slave.getInteger}
+    getters["Boolean"] = inst.slave.getBoolean
+    return [float(getters[inst.types[n]]([inst.vr[n]])[0]) for n in names]
+
+
+# how a non-Real known is moved in Initialization Mode (and set back)
+_MOVES = {
+    "kinematics": ("point", "pulley"),
+    "enable_fcn": (False, True),
+    "on_fault": ("hold", "fallback"),
+    "f_valid": (False, True),
+    "n_frozen": (21, 20),
+    "n_lost": (4, 3),
+}
+
+
 def test_outputs_follow_what_is_set_in_initialization_mode(
     native_fmu: Path, tmp_path: Path
 ) -> None:
@@ -127,25 +145,21 @@ def _check_dependencies(fmu: Path, unzip: Path, robot_file: Path | None) -> None
         inst.slave.setReal(
             [inst.vr[n] for n in input_names(m)], [*inputs.x_des[37], *f, robot.f_ref]
         )
-        base = inst.real(outputs)
+        base = _values(inst, outputs)
         moved_by: dict[str, set[str]] = {name: set() for name in outputs}
         for name, var in knowns.items():
             if var.type == "Real":
                 value = inst.real([name])[0]
                 inst.set({name: _perturbed(value)})
-                now = inst.real(outputs)
+                now = _values(inst, outputs)
                 inst.set({name: value})
-            elif name == "kinematics":
-                inst.set({name: "point"})
-                now = inst.real(outputs)
-                inst.set({name: "pulley"})
-            elif name == "enable_fcn":
-                inst.set({name: False})
-                now = inst.real(outputs)
-                inst.set({name: True})
+            elif name in _MOVES:
+                inst.set({name: _MOVES[name][0]})
+                now = _values(inst, outputs)
+                inst.set({name: _MOVES[name][1]})
             else:  # robot_file: must stay empty (test_native_fmi); _error_code is no known
                 continue
-            assert inst.real(outputs) == base  # restored
+            assert _values(inst, outputs) == base  # restored
             for out, a, b in zip(outputs, base, now, strict=True):
                 if a != b:
                     moved_by[out].add(name)
@@ -155,7 +169,7 @@ def _check_dependencies(fmu: Path, unzip: Path, robot_file: Path | None) -> None
         assert not unlisted, f"{out} moves with {sorted(unlisted)}, not in its dependencies"
     # the listing is not vacuous: every output but the resting cycle's moves with what it lists
     for out in outputs:
-        if out.startswith(("alpha", "beta")):
+        if out.startswith(("alpha", "beta", "fault", "limited")):  # nothing seen, no cycle
             assert listed[out] == set() and moved_by[out] == set(), out
         else:
             assert moved_by[out], f"{out} moved with nothing"
@@ -166,6 +180,7 @@ def _check_dependencies(fmu: Path, unzip: Path, robot_file: Path | None) -> None
         assert f"a[{j},1]" not in listed[f"l_cmd[{i}]"]
     assert {"f_max", "p_scale", "f[1]"} <= moved_by["p"]
     assert moved_by["f_mean"] == {f"f[{i}]" for i in range(1, m + 1)}
+    assert moved_by["fcn_active"] == listed["fcn_active"] == {"enable_fcn"}
 
 
 def test_initial_unknowns_are_the_true_dependencies(native_fmu: Path, tmp_path: Path) -> None:
