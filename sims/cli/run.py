@@ -356,9 +356,7 @@ def _add_faults(rs: Any) -> None:
         choices=FAULTS,
         help="a fault to inject (repeatable; default all)",
     )
-    q.add_argument(
-        "--cable", type=int, default=DEFAULT_CABLE, help="the cable at fault (1-based)"
-    )
+    q.add_argument("--cable", type=int, default=DEFAULT_CABLE, help="the cable at fault (1-based)")
     q.add_argument("--out", metavar="DIR", help="write each run's CSV here")
     _common_options(q)
     q.set_defaults(func=_cmd_faults, position=None, fault=None)
