@@ -60,6 +60,23 @@ class OpenFmu:
         """Messages logged with status error (3) or worse."""
         return [m for status, _, m in self.messages if status >= 3]
 
+    def initialize(
+        self,
+        strings: dict[str, str] | None = None,
+        ints: dict[str, int] | None = None,
+        **reals: float,
+    ) -> None:
+        """setupExperiment(0), Initialization Mode with these values set, then leave it."""
+        self.fmu.setupExperiment(startTime=0.0)
+        self.fmu.enterInitializationMode()
+        for name, value in (strings or {}).items():
+            self.fmu.setString([self.vr[name]], [value])
+        for name, value in (ints or {}).items():
+            self.fmu.setInteger([self.vr[name]], [value])
+        if reals:
+            self.set(**reals)
+        self.fmu.exitInitializationMode()
+
 
 #: every FMI callback structure handed to an FMU, kept for the life of the process: an FMU
 #: binary may keep the logger it was last given in a C global (pythonfmu's wrapper does), and a

@@ -124,30 +124,28 @@ class SocketSlave(FmuSlave):
         self._valid = True
         self._lost_count = 0
         mirrored = {v["name"] for v in desc["variables"]}
-        if "f_valid" not in mirrored:
-            self.register_variable(
-                Boolean(
-                    "f_valid",
-                    causality=Fmi2Causality.output,
-                    variability=Fmi2Variability.discrete,
-                    initial=Fmi2Initial.calculated,
-                    description="false in a step whose reply frame was lost or late",
-                    getter=lambda: self._valid,
-                ),
-                nested=False,
-            )
-        if "frames_lost" not in mirrored:
-            self.register_variable(
-                Integer(
-                    "frames_lost",
-                    causality=Fmi2Causality.output,
-                    variability=Fmi2Variability.discrete,
-                    initial=Fmi2Initial.calculated,
-                    description="steps whose reply was lost or late, since initialization",
-                    getter=lambda: self._lost_count,
-                ),
-                nested=False,
-            )
+        link_outputs = (
+            (Boolean, "f_valid", "false in a step whose reply frame was lost or late", "_valid"),
+            (
+                Integer,
+                "frames_lost",
+                "steps whose reply was lost or late, since initialization",
+                "_lost_count",
+            ),
+        )
+        for kind, name, text, attr in link_outputs:
+            if name not in mirrored:
+                self.register_variable(
+                    kind(
+                        name,
+                        causality=Fmi2Causality.output,
+                        variability=Fmi2Variability.discrete,
+                        initial=Fmi2Initial.calculated,
+                        description=text,
+                        getter=lambda attr=attr: getattr(self, attr),
+                    ),
+                    nested=False,
+                )
         self.add_parameter(
             "reply_timeout_ms",
             REPLY_TIMEOUT_MS,

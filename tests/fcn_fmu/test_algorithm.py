@@ -374,6 +374,20 @@ def test_fused_cycle_is_the_composition_of_the_public_functions(T_f):
         assert got.p == p
 
 
+_STATE = ("N", "beta", "f_ref", "supervisor_state")
+_PID_STATE = ("integral", "derivative", "previous")
+
+
+def _snapshot(ctrl) -> tuple:
+    """Everything the controller carries from cycle to cycle (what the FMU state saves)."""
+    return tuple(getattr(ctrl, n) for n in _STATE) + tuple(getattr(ctrl.pid, n) for n in _PID_STATE)
+
+
+def _restore(ctrl, saved: tuple) -> None:
+    for n, v in zip(_STATE + _PID_STATE, saved, strict=True):
+        setattr(ctrl if n in _STATE else ctrl.pid, n, v)
+
+
 def test_controller_state_is_a_snapshot_and_restores():
     """N, beta and the PID memory are handed out as copies; assigning them back resumes the
     run exactly (what the FMU's get/set FMU state does)."""
@@ -383,30 +397,13 @@ def test_controller_state_is_a_snapshot_and_restores():
     assert ctrl.N is None and ctrl.pid.previous is None
     for x in xs[:20]:
         ctrl.step(x, f)
-    pid = ctrl.pid
-    saved = (
-        ctrl.N,
-        ctrl.beta,
-        ctrl.f_ref,
-        pid.integral,
-        pid.derivative,
-        pid.previous,
-        ctrl.supervisor_state,
-    )
+    saved = _snapshot(ctrl)
     first = [ctrl.step(x, f) for x in xs[20:]]
     assert not np.array_equal(ctrl.N, saved[0])  # the saved copy did not move with the run
     N_now = ctrl.N
     N_now[:] = 0.0  # changing a copy does not touch the controller
     assert np.abs(ctrl.N).max() > 0.1
-    (
-        ctrl.N,
-        ctrl.beta,
-        ctrl.f_ref,
-        pid.integral,
-        pid.derivative,
-        pid.previous,
-        ctrl.supervisor_state,
-    ) = saved
+    _restore(ctrl, saved)
     again = [ctrl.step(x, f) for x in xs[20:]]
     for a, b in zip(first, again, strict=True):
         np.testing.assert_array_equal(a.l_cmd, b.l_cmd)

@@ -25,14 +25,8 @@ def controller(request, built_fmus: dict[str, Path]) -> Path:
     return built_fmus[request.param]
 
 
-def _start(inst, on_fault: str | None = None, **integers: int) -> None:
-    inst.fmu.setupExperiment(startTime=0.0)
-    inst.fmu.enterInitializationMode()
-    if on_fault is not None:
-        inst.fmu.setString([inst.vr["on_fault"]], [on_fault])
-    for name, value in integers.items():
-        inst.fmu.setInteger([inst.vr[name]], [value])
-    inst.fmu.exitInitializationMode()
+def _start(inst, on_fault: str | None = None) -> None:
+    inst.initialize({"on_fault": on_fault} if on_fault is not None else None)
 
 
 def _step(inst, k: int, f: np.ndarray) -> None:

@@ -261,15 +261,7 @@ def test_fault_parameters_come_after_every_older_variable(plant_fmu):
 
 
 def _init(inst, strings=None, ints=None, **reals) -> None:
-    inst.fmu.setupExperiment(startTime=0.0)
-    inst.fmu.enterInitializationMode()
-    for name, value in (strings or {}).items():
-        inst.fmu.setString([inst.vr[name]], [value])
-    for name, value in (ints or {}).items():
-        inst.fmu.setInteger([inst.vr[name]], [value])
-    if reals:
-        inst.set(**reals)
-    inst.fmu.exitInitializationMode()
+    inst.initialize(strings, ints, **reals)
 
 
 def test_fmu_fault_equals_the_model_fault(open_fmu, plant_fmu, robot):

@@ -65,15 +65,7 @@ def _init(
     ints: dict[str, int] | None = None,
     **reals: float,
 ) -> None:
-    inst.fmu.setupExperiment(startTime=0.0)
-    inst.fmu.enterInitializationMode()
-    for name, value in (strings or {}).items():
-        inst.fmu.setString([inst.vr[name]], [value])
-    for name, value in (ints or {}).items():
-        inst.fmu.setInteger([inst.vr[name]], [value])
-    if reals:
-        inst.set(**reals)
-    inst.fmu.exitInitializationMode()
+    inst.initialize(strings, ints, **reals)
 
 
 def _out(inst, names=OUTPUTS) -> np.ndarray:
