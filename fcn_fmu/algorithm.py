@@ -89,6 +89,10 @@ __all__ = [
     "pid_kernel",
     "length_offsets_kernel",
     "fcn_cycle_kernel",
+    "algorithm_gain",
+    "algorithm_gain_kernel",
+    "sigma_max_kernel",
+    "GAIN_TIE_TOL",
 ]
 
 # Section 4.1: omega_gc = 17.6 rad/s, phi_m = 80 deg, K_i = 14.3.
@@ -231,19 +235,10 @@ JACOBI_MAX_SWEEPS = 60
 
 
 @njit
-def _polar_jacobi(M: np.ndarray, Q: np.ndarray) -> None:
-    """Q = U V^T for M = U Sigma V^T (k x k) by one-sided Jacobi (Hestenes) rotations.
-
-    The columns of A = M V are rotated pairwise until they are orthogonal (then A = U Sigma);
-    Q = (A Sigma^-1) V^T. Columns of (relatively) zero norm (sigma_j <= k eps sigma_max), where
-    M is singular and the polar factor not unique, are completed to an orthonormal set: for each
-    in turn, of the unit vectors e_1 .. e_k orthogonalized (Gram-Schmidt, twice) against the
-    columns so far, the one with the largest remainder (at least 1/sqrt k of it stays), scaled
-    to norm 1. The C core's fcn_polar_jacobi, operation for operation.
-    """
-    k = M.shape[0]
-    A = M.copy()
-    V = np.eye(k)
+def _jacobi_sweeps(A: np.ndarray, V: np.ndarray) -> None:
+    """One-sided Jacobi (Hestenes): rotate the columns of A (k x k) pairwise, and V with them,
+    until they are orthogonal (then A = U Sigma, the column norms are the singular values)."""
+    k = A.shape[0]
     for _ in range(JACOBI_MAX_SWEEPS):
         rotated = False
         for p in range(k - 1):
@@ -265,6 +260,36 @@ def _polar_jacobi(M: np.ndarray, Q: np.ndarray) -> None:
                 _rotate_columns(V, p, q, c, c * t)
         if not rotated:
             break
+
+
+@njit
+def sigma_max_kernel(M: np.ndarray) -> float:
+    """The largest singular value of M (k x k), by the sweeps of :func:`_jacobi_sweeps`."""
+    k = M.shape[0]
+    A = M.copy()
+    V = np.eye(k)
+    _jacobi_sweeps(A, V)
+    best = 0.0
+    for j in range(k):
+        best = max(best, math.sqrt(_column_dot(A, j, A, j)))
+    return best
+
+
+@njit
+def _polar_jacobi(M: np.ndarray, Q: np.ndarray) -> None:
+    """Q = U V^T for M = U Sigma V^T (k x k) by one-sided Jacobi (Hestenes) rotations.
+
+    The columns of A = M V are rotated pairwise until they are orthogonal (then A = U Sigma);
+    Q = (A Sigma^-1) V^T. Columns of (relatively) zero norm (sigma_j <= k eps sigma_max), where
+    M is singular and the polar factor not unique, are completed to an orthonormal set: for each
+    in turn, of the unit vectors e_1 .. e_k orthogonalized (Gram-Schmidt, twice) against the
+    columns so far, the one with the largest remainder (at least 1/sqrt k of it stays), scaled
+    to norm 1. The C core's fcn_polar_jacobi, operation for operation.
+    """
+    k = M.shape[0]
+    A = M.copy()
+    V = np.eye(k)
+    _jacobi_sweeps(A, V)
     norms = np.empty(k)
     sigma_max = 0.0
     for j in range(k):
@@ -462,16 +487,25 @@ def nearest_orthogonal(M: np.ndarray) -> np.ndarray:
 
 
 @njit
+def _transpose_product(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """A^T B for A (m, a), B (m, b): each element summed over i = 0 .. m-1 in order."""
+    m, a = A.shape
+    b = B.shape[1]
+    out = np.zeros((a, b))
+    for p in range(a):
+        for q in range(b):
+            acc = 0.0
+            for i in range(m):
+                acc += A[i, p] * B[i, q]
+            out[p, q] = acc
+    return out
+
+
+@njit
 def procrustes_kernel(N_tilde: np.ndarray, N_old: np.ndarray, N: np.ndarray) -> None:
     """Kernel of Algorithm 1, lines 2-3: N = N~ U V^T with U Sigma V^T = SVD(N~^T N_old)."""
     m, k = N_tilde.shape
-    M = np.zeros((k, k))
-    for p in range(k):
-        for q in range(k):
-            acc = 0.0
-            for i in range(m):
-                acc += N_tilde[i, p] * N_old[i, q]
-            M[p, q] = acc
+    M = _transpose_product(N_tilde, N_old)
     Q = np.empty((k, k))
     nearest_orthogonal_kernel(M, Q)
     for i in range(m):
@@ -559,6 +593,128 @@ def force_correction_kernel(
             acc += N[i, q] * delta_f[i]
         alpha[q] = acc
     return p
+
+
+#: forces this close (N) to the largest violation of Eq. 12 count as tied for it in
+#: :func:`algorithm_gain` (the stationary solver leaves symmetric cables equal to ~1e-12 N)
+GAIN_TIE_TOL = 1e-9
+
+
+@njit
+def algorithm_gain_kernel(
+    f: np.ndarray,
+    N: np.ndarray,
+    f_ref: float,
+    f_min: float,
+    f_max: float,
+    p_scale: float,
+) -> float:
+    """Kernel of :func:`algorithm_gain`."""
+    m, k = N.shape
+    violation = limit_violation_kernel(f, f_min, f_max)
+    if violation == 0.0:
+        return 1.0  # Eq. 10: Delta f = -(f - f_ref), d alpha / d b = -I
+    p = 1.0 + p_scale * violation
+    # Eq. 12's gradient: +-p_scale at the cable of the largest violation; where several cables
+    # tie for it (to GAIN_TIE_TOL N, e.g. at a symmetric pose), shared equally among them: the
+    # mean of the one-sided derivatives, which is what a central difference sees
+    dp = np.zeros(m)
+    tied = 0
+    for i in range(m):
+        if f[i] - f_max >= violation - GAIN_TIE_TOL:
+            dp[i] += p_scale
+            tied += 1
+        if f_min - f[i] >= violation - GAIN_TIE_TOL:
+            dp[i] -= p_scale
+            tied += 1
+    for i in range(m):
+        dp[i] /= tied
+    sigma, norm2 = 0.0, 0.0
+    for i in range(m):
+        sigma = max(sigma, abs(f[i] - f_ref))
+        norm2 += (f[i] - f_ref) * (f[i] - f_ref)
+    if sigma == 0.0:
+        return 1.0
+    nf = math.sqrt(norm2)
+    u = np.empty(m)
+    g = np.empty(m)
+    g2 = 0.0
+    for i in range(m):
+        u[i] = (f[i] - f_ref) / sigma
+        g[i] = math.copysign(abs(u[i]) ** p, u[i]) if u[i] != 0.0 else 0.0
+        g2 += g[i] * g[i]
+    ng = math.sqrt(g2)
+    # D = d s(f^, p) / d f^ up to a factor along s (killed by the projection below):
+    # diag(p |u|^(p-1)) / sigma + (g ln|u|) dp^T
+    J = np.empty((m, m))
+    for i in range(m):
+        gl = g[i] * math.log(abs(u[i])) if u[i] != 0.0 else 0.0
+        for j in range(m):
+            J[i, j] = gl * dp[j]
+        J[i, i] += p * abs(u[i]) ** (p - 1.0) / sigma if u[i] != 0.0 else 0.0
+    # P = I - g^ g^T applied to D, then J = -(g^ f^T / |f^| + |f^| P D / |g|)
+    PD = np.empty((m, m))
+    for j in range(m):
+        proj = 0.0
+        for i in range(m):
+            proj += g[i] * J[i, j]
+        proj /= g2
+        for i in range(m):
+            PD[i, j] = J[i, j] - g[i] * proj
+    for i in range(m):
+        for j in range(m):
+            J[i, j] = -((g[i] / ng) * (f[j] - f_ref) / nf + nf * PD[i, j] / ng)
+    # N^T J N (k x k)
+    JN = np.zeros((m, k))
+    for i in range(m):
+        for q in range(k):
+            acc = 0.0
+            for j in range(m):
+                acc += J[i, j] * N[j, q]
+            JN[i, q] = acc
+    return sigma_max_kernel(_transpose_product(N, JN))
+
+
+def algorithm_gain(
+    f: np.ndarray,
+    N: np.ndarray,
+    f_ref: float,
+    f_min: float,
+    f_max: float,
+    p_scale: float = P_SCALE_PAPER,
+) -> float:
+    """The local gain of Algorithm 2 at the forces f: the largest singular value of the map
+    from a force change in the nullspace, f + N b, to alpha (docs/fcn-gain.md).
+
+    .. math::
+        \\kappa = \\sigma_{max}\\left(N^T \\frac{\\partial \\Delta f}{\\partial f} N\\right),
+        \\quad \\Delta f = -\\lVert \\hat f \\rVert
+            \\frac{s(\\hat f, p)}{\\lVert s(\\hat f, p) \\rVert}
+
+    (Eqs. 10-13; s the signed power of Eq. 11, p of Eq. 12). For feasible forces (p = 1)
+    Delta f = -f^ and the map is -I: kappa = 1, the gain at which the paper tuned the PID.
+    Beyond the limits the derivative has two parts: the power's, diag(p |f^_i|^(p-1)), and p's
+    dependence on f (Eq. 12: d p / d f_j = +-p_scale at the cable of the largest violation, 0
+    elsewhere). At Eq. 12's kinks: exactly on a limit, the feasible side's derivative (kappa =
+    1); several cables tied for the largest violation (within :data:`GAIN_TIE_TOL`, as at a
+    symmetric pose), the mean of their one-sided derivatives (d p / d f shared equally), which
+    is what a central difference gives.
+
+    Parameters
+    ----------
+    f : cable forces (m,), N.
+    N : nullspace basis (m, m - n) with orthonormal columns (Algorithm 1).
+    f_ref, f_min, f_max : force level and limits, N. p_scale : slope of p, 1/N (Eq. 12).
+
+    Returns
+    -------
+    kappa, dimensionless (>= 0; 1 for feasible forces).
+    """
+    N = np.ascontiguousarray(N, dtype=np.float64)
+    f = _f64(f, "f", (N.shape[0],))
+    return float(
+        algorithm_gain_kernel(f, N, float(f_ref), float(f_min), float(f_max), float(p_scale))
+    )
 
 
 def force_correction(
@@ -775,11 +931,14 @@ def fcn_cycle_kernel(
         that are its structure matrix (:attr:`cdpr.Robot.dof_index`: 0..5 for a spatial robot,
         (0, 1, 5) for a planar one, whose other rows are zero). Algorithm 1's nullspace
         (m x (m - n)), Algorithm 2 and Eq. 19 use that n x m matrix.
-    par : [f_ref, f_min, f_max (N), p_scale (1/N), k_c (N), enable_fcn (1 or 0)].
+    par : [f_ref, f_min, f_max (N), p_scale (1/N), k_c (N), enable_fcn (1 or 0),
+        gain_normalization (1 or 0: the PID's input is alpha / max(1, fcn_gain),
+        docs/fcn-gain.md)].
     x_des, f : desired spatial pose (6,) and measured cable forces (m,).
     state : [N_old (m (m-n), row-major), has N_old, beta (m-n)], updated in place.
     pid_gains, pid_state : :func:`pid_kernel`'s arrays (the state is updated in place).
-    out : receives [l_cmd (m), alpha (m-n), beta (m-n), p, f_mean, |alpha|, |beta|].
+    out : receives [l_cmd (m), alpha (m-n), beta (m-n), p, f_mean, |alpha|, |beta|,
+        fcn_gain (:func:`algorithm_gain`)].
     f_valid : False if the forces f of this cycle are not a new measurement (a lost frame).
     sup_par, sup_state, sup_out : the supervisor's parameters
         (:meth:`fcn_fmu.supervisor.SupervisorParams.array`), its state (updated in place) and
@@ -818,6 +977,12 @@ def fcn_cycle_kernel(
     beta = out[m + k : m + 2 * k]
     delta_f = np.empty(m)
     p = force_correction_kernel(f, N, par[0], par[1], par[2], par[3], alpha, delta_f)
+    gain = algorithm_gain_kernel(f, N, par[0], par[1], par[2], par[3])
+    alpha_in = alpha  # the PID's input: alpha, or with gain_normalization alpha / max(1, gain)
+    if par[6] != 0.0 and gain > 1.0:
+        alpha_in = np.empty(k)
+        for q in range(k):
+            alpha_in[q] = alpha[q] / gain
     beta_state = state[m * k + 1 :]  # the beta applied in the last cycle, then in this one
     mask = detect_kernel(sup_par, sup_state, f, f_valid, k, par[4])
     mode = transition_kernel(sup_par, sup_state, mask, beta_state, sup_out)
@@ -831,10 +996,10 @@ def fcn_cycle_kernel(
         integral = pid_state[:k].copy()
         integrated = f_valid and (mode == NORMAL or mode == RECOVER)
         if integrated and mode == NORMAL:
-            pid_kernel(pid_gains, pid_state, alpha, beta_state)
+            pid_kernel(pid_gains, pid_state, alpha_in, beta_state)
         elif integrated:
             beta_pid = np.empty(k)
-            pid_kernel(pid_gains, pid_state, alpha, beta_pid)
+            pid_kernel(pid_gains, pid_state, alpha_in, beta_pid)
             s = sup_state[1]
             beta_from = supervisor_beta_from(sup_state, k)
             for q in range(k):
@@ -864,6 +1029,7 @@ def fcn_cycle_kernel(
     out[m + 2 * k + 1] = mean_force_kernel(f)
     out[m + 2 * k + 2] = math.sqrt(a2)
     out[m + 2 * k + 3] = math.sqrt(b2)
+    out[m + 2 * k + 4] = gain
     return IK_OK
 
 
@@ -914,7 +1080,7 @@ class ControllerOutput(NamedTuple):
     supervisor's (:mod:`fcn_fmu.supervisor`): the fault bit mask, the first cable at fault
     (1-based, 0 none), whether FCN corrects forces, whether a limit of the offsets acted, and
     the cycle's transition (:data:`fcn_fmu.supervisor.EVENTS` index) with its cable and
-    cause."""
+    cause; and the local gain of Algorithm 2 (:func:`algorithm_gain`)."""
 
     l_cmd: np.ndarray
     alpha: np.ndarray
@@ -930,6 +1096,7 @@ class ControllerOutput(NamedTuple):
     event: int = 0
     event_cable: int = 0
     event_cause: int = 0
+    fcn_gain: float = 1.0
 
 
 class FcnController:
@@ -957,6 +1124,7 @@ class FcnController:
     p_scale = _Packed("_par", 3)
     k_c = _Packed("_par", 4)
     enable_fcn = _Packed("_par", 5, bool)
+    gain_normalization = _Packed("_par", 6, bool)
 
     def __init__(
         self,
@@ -975,13 +1143,15 @@ class FcnController:
         sample_time: float | None = None,
         T_f: float = 0.0,
         supervisor: SupervisorParams | None = None,
+        gain_normalization: bool = False,
     ) -> None:
         self.robot = robot
         self.kinematics = kinematics
         self._pulley = uses_pulleys(robot, kinematics)
         self._geo = kinematics_arrays(robot)
-        self._par = np.zeros(6)
+        self._par = np.zeros(7)
         self.enable_fcn = bool(enable_fcn)
+        self.gain_normalization = bool(gain_normalization)
         self.p_scale = float(p_scale)
         self.f_ref = robot.f_ref if f_ref is None else float(f_ref)
         self.f_min = robot.f_min if f_min is None else float(f_min)
@@ -1003,7 +1173,7 @@ class FcnController:
         self._dof = np.array(robot.dof_index, dtype=np.int64)
         self.pid = Pid(k, self.sample_time, K_p, K_i, K_d, T_f)
         self._state = np.zeros(m * k + 1 + k)
-        self._out_len = m + 2 * k + 4
+        self._out_len = m + 2 * k + 5
         if supervisor is None:
             # the pulley model's lengths, as for the FMUs' start values (default_dl_max)
             l_home = inverse_kinematics(robot, robot.spatial_pose(robot.home), "pulley").l
@@ -1130,10 +1300,10 @@ class FcnController:
             out[self._l],
             out[self._alpha],
             out[self._beta],
+            float(out[-5]),
             float(out[-4]),
             float(out[-3]),
             float(out[-2]),
-            float(out[-1]),
             int(so[0]),
             int(so[1]),
             bool(so[2]),
@@ -1141,4 +1311,5 @@ class FcnController:
             int(so[4]),
             int(so[5]),
             int(so[6]),
+            float(out[-1]),
         )

@@ -10,6 +10,13 @@ time constant of the PID's first-order derivative filter, R(s) = K_p + K_i / s +
 + 1); T_f = 0 is Eq. 15 exactly. The defaults are the paper's gains (Section 4.1) and
 :data:`fcn_fmu.algorithm.T_F_DEFAULT`.
 
+After T_f (issue 22, docs/faults.md): the fault supervisor's parameters
+(:data:`fcn_fmu.supervisor.SUPERVISOR_PARAMETERS`: ``f_plausible_min`` ... ``dl_rate_max``,
+``on_fault``), the Boolean input ``f_valid`` and the outputs ``fault``, ``fault_cable``,
+``fcn_active``, ``limited``. After those (issue 24, docs/fcn-gain.md): the Boolean parameter
+``gain_normalization`` (false: the paper's method) and the output ``fcn_gain``, the local gain
+of Algorithm 2 (:func:`fcn_fmu.algorithm.algorithm_gain`).
+
 Timing: the controller is discrete with a fixed sample time. ``fmi2DoStep(t, h)`` with h = n
 sample times runs n cycles on the inputs set at t; the outputs are then those of the last cycle.
 Any other h is refused with an error that names the sample time.
@@ -37,7 +44,13 @@ from pythonfmu.enums import Fmi2Status
 
 from cdpr import RobotFileError, check_model, inverse_kinematics, load_robot
 from cdpr.forces import home_pretension, violation_p
-from fcn_fmu.algorithm import PAPER_GAINS, T_F_DEFAULT, locked_coordinates_error
+from fcn_fmu.algorithm import (
+    PAPER_GAINS,
+    T_F_DEFAULT,
+    algorithm_gain,
+    locked_coordinates_error,
+    nullspace,
+)
 from fcn_fmu.algorithm import FcnController as FcnAlgorithm
 from fcn_fmu.supervisor import SUPERVISOR_PARAMETERS, SupervisorParams, transition_message
 from fmu_common import FmuSlave, built_robot
@@ -63,6 +76,16 @@ class FcnController(FmuSlave):
         "fault_cable": (),
         "fcn_active": ("enable_fcn",),
         "limited": (),
+        "fcn_gain": (
+            "x_des",
+            "f",
+            "f_ref",
+            "f_min",
+            "f_max",
+            "p_scale",
+            "kinematics",
+            "robot_file",
+        ),
     }
 
     def __init__(self, **kwargs: Any) -> None:
@@ -132,9 +155,15 @@ class FcnController(FmuSlave):
         self.add_output("fault_cable", 0, description="first cable at fault (1-based), 0 if none")
         self.add_output("fcn_active", True, description="true while FCN corrects the forces")
         self.add_output("limited", False, description="true while a limit of Delta l acts")
+        # the gain of Algorithm 2 (issue 24, docs/fcn-gain.md), after the supervisor's variables
+        self.add_parameter(
+            "gain_normalization", False, description="true: the PID's input is alpha / fcn_gain"
+        )
+        self.add_output("fcn_gain", 1.0, description="local gain of Algorithm 2 (1 at p = 1)")
         self.algorithm: FcnAlgorithm | None = None
         self._robot: tuple[str, Any] | None = None  # (robot_file, its robot)
-        self._ik: tuple[tuple, np.ndarray] | None = None  # (robot_file, kinematics, x_des), l
+        # (robot_file, kinematics, x_des), l, the nullspace there
+        self._ik: tuple[tuple, np.ndarray, np.ndarray] | None = None
 
     def _load_robot(self) -> Any:
         """The robot of the ``robot_file`` parameter (read once per file name): the robot of the
@@ -165,8 +194,13 @@ class FcnController(FmuSlave):
         if self._ik is None or self._ik[0] != key:
             robot = self._load_robot()
             self._check_pose(robot)
-            self._ik = (key, inverse_kinematics(robot, self.x_des, self.kinematics).l)
+            kin = inverse_kinematics(robot, self.x_des, self.kinematics)
+            # the first cycle's nullspace (Algorithm 1 without N_old), for fcn_gain
+            self._ik = (key, kin.l, nullspace(kin.AT[list(robot.dof_index)]))
         self.l_cmd[:] = self._ik[1]
+        self.fcn_gain = algorithm_gain(
+            self.f, self._ik[2], self.f_ref, self.f_min, self.f_max, self.p_scale
+        )
         self.alpha[:] = 0.0
         self.beta[:] = 0.0
         self.alpha_norm = self.beta_norm = 0.0
@@ -202,6 +236,7 @@ class FcnController(FmuSlave):
             supervisor=SupervisorParams(
                 **{name: getattr(self, name) for name, _, _ in SUPERVISOR_PARAMETERS}
             ),
+            gain_normalization=bool(self.gain_normalization),
         )
         self.initial_outputs()
 
@@ -222,6 +257,7 @@ class FcnController(FmuSlave):
         self.fault_cable = out.fault_cable
         self.fcn_active = out.fcn_active
         self.limited = out.limited
+        self.fcn_gain = out.fcn_gain
         self.alpha[:] = out.alpha
         self.beta[:] = out.beta
         self.p = out.p

@@ -198,6 +198,9 @@ _SCALARS = {
     "fault_cable": ("Integer", "output"),
     "fcn_active": ("Boolean", "output"),
     "limited": ("Boolean", "output"),
+    # the gain of Algorithm 2 and the gain-normalized FCN (issue 24; fcn_core.c, fcn_fmi2.c)
+    "gain_normalization": ("Boolean", "parameter"),
+    "fcn_gain": ("Real", "output"),
 }
 
 
@@ -587,10 +590,13 @@ def initial_dependencies(variables: list[Variable]) -> dict[str, list[str]]:
     FcnController.fmu does: l_cmd = the IK lengths of x_des (the PID is at rest, so
     Delta l = 0), p = Eq. 12 and f_mean = Eq. 20 of the measured f, alpha, beta and their
     norms 0 (no cycle has run), and the supervisor's: no fault (fault, fault_cable 0), not
-    limited, fcn_active = enable_fcn.
+    limited, fcn_active = enable_fcn; fcn_gain = the gain of Algorithm 2 (Eqs. 11-13) of f at
+    the first cycle's nullspace basis of x_des (:func:`fcn_fmu.algorithm.algorithm_gain`).
 
     l_cmd[i] depends on cable i's geometry only, and on every pulley_radius (the pulley model is
-    used when any radius is > 0, cdpr.Robot.has_pulleys).
+    used when any radius is > 0, cdpr.Robot.has_pulleys). fcn_gain depends on the geometry of
+    every cable (the nullspace of the structure matrix), where FcnController.fmu lists
+    robot_file, as for l_cmd.
     """
     names = [v.name for v in variables]
 
@@ -609,6 +615,8 @@ def initial_dependencies(variables: list[Variable]) -> dict[str, list[str]]:
     deps["f_mean"] = f
     deps["p"] = [*f, "f_min", "f_max", "p_scale"]
     deps.update(fault=[], fault_cable=[], limited=[], fcn_active=["enable_fcn"])
+    geometry = [*group("a"), *group("b"), *group("pulley_radius"), *group("swivel_axis")]
+    deps["fcn_gain"] = [*x_des, *f, "f_ref", "f_min", "f_max", "p_scale", "kinematics", *geometry]
     outputs = [v.name for v in variables if v.causality == "output"]
     if sorted(deps) != sorted(outputs):
         raise NativeInterfaceError(

@@ -28,10 +28,52 @@ def _robot_report(robot: Any, kinematics: str, method: str, mass: float | None) 
     return out
 
 
+def _cmd_gain_map(args: argparse.Namespace) -> int:
+    from sims.experiments.gain_map import gain_map, loop_margin_db
+    from sims.experiments.scenarios import robot_home
+
+    from .common import robot_fmus
+
+    robot = robot_from(args.robot)
+    margin_db = args.margin_db
+    if margin_db is None:  # the tuning procedure's step on this robot's plant
+        _, directory = robot_fmus(args.robot, args.fmu_dir)
+        margin_db = loop_margin_db(directory, tuple(float(v) for v in robot_home(robot)[:3]))
+    result = gain_map(robot, margin_db, 0.0 if args.mass is None else args.mass)
+    if args.plot:
+        from sims.experiments.figures import plot_gain_map
+
+        plot_gain_map(robot, result, args.plot)
+        result["plot"] = str(args.plot)
+
+    def text(res: dict[str, Any]) -> str:
+        margin = "infinite"
+        if res["margin"] is not None:
+            margin = f"{res['margin']:.2f} ({margin_db:.1f} dB)"
+        lines = [
+            f"gain of Algorithm 2 at FCN's stationary state on {robot.name} (payload "
+            f"{res['mass']:g} kg): max {res['gain_max']:.2f}; the paper's gains' margin "
+            f"{margin}; above it at {100 * res['unstable_fraction']:.0f} % of {res['points']} "
+            "poses",
+        ]
+        for name, line in res["lines"].items():
+            first = line["first_unstable_mm"]
+            lines.append(
+                f"  home -> {name} ({line['line_mm']:.0f} mm): max gain {line['gain_max']:.2f}, "
+                + ("never above the margin" if first is None else f"above it from {first:.0f} mm")
+            )
+        return "\n".join(lines)
+
+    emit(result, args.json, text)
+    return 0
+
+
 def _cmd_workspace(args: argparse.Namespace) -> int:
     from cdpr.workspace import workspace_report
     from sims.experiments.scenarios import is_mini
 
+    if args.gain_map:
+        return _cmd_gain_map(args)
     robot = robot_from(args.robot)
     mini = is_mini(robot)
     if mini:  # the paper's lines r0 -> r1, r2, r3 with its values beside
@@ -123,6 +165,21 @@ def register(sub: Any) -> None:
         help="platform mass for the gravity wrench (default: the robot file's)",
     )
     w.add_argument("--plot", metavar="FILE.png", help="render the workspace and the lines in 3D")
+    w.add_argument(
+        "--gain-map",
+        action="store_true",
+        help="instead: the gain of Algorithm 2 at FCN's stationary state on the lines and a "
+        "plane through home, beside the loop's gain margin (docs/fcn-gain.md). JSON keys "
+        "gain_max, margin, unstable_fraction, lines (per point first_unstable_mm), plane",
+    )
+    w.add_argument(
+        "--margin-db",
+        type=float,
+        metavar="DB",
+        help="with --gain-map: the loop's gain margin (default: the paper's gains on the loop "
+        "identified by `cdpr-fcn tune`'s step on the robot's plant, a 3 s co-simulation)",
+    )
+    w.add_argument("--fmu-dir", metavar="DIR", help="with --gain-map: the FMUs for the step")
     w.add_argument("--json", action="store_true", help="print one JSON object")
     w.set_defaults(func=_cmd_workspace)
 

@@ -37,7 +37,7 @@ import numpy as np
 from cdpr.kinematics import inverse_kinematics
 from fcn_fmu.supervisor import SupervisorParams
 from sims.cosim.master import Result
-from sims.experiments.scenarios import Settings, _params, _run, _save, pose_of
+from sims.experiments.scenarios import Settings, pose_of, run_parameters, run_system, save_run
 
 __all__ = [
     "FAULTS",
@@ -130,11 +130,11 @@ def _supervisor(settings: Settings) -> SupervisorParams:
 
 
 def _hold(settings: Settings, controller: str, x: np.ndarray, extra: dict[str, Any]) -> Result:
-    params = _params(settings, controller, x)
+    params = run_parameters(settings, controller, x)
     for i, v in enumerate(x, start=1):
         params[f"Trajectory.x_goal[{i}]"] = float(v)
     params.update(extra)
-    res, _ = _run(settings, params, T_END)
+    res, _ = run_system(settings, params, T_END)
     return res
 
 
@@ -230,7 +230,7 @@ def run_faults(
             runs = {"fcn_free": free["fcn"], "ik_free": free["ik"]}
             for c in ("fcn", "ik"):
                 runs[c] = _hold(settings, c, x, case.parameters(cable))
-                _save(out_dir, f"fault_{case.name}_{position}_{c}", runs[c], {})
+                save_run(out_dir, f"fault_{case.name}_{position}_{c}", runs[c], {})
             row = _row(case, position, runs, sup, robot.cycle_time, cable)
             rows.append(row)
             if log is not None:

@@ -731,3 +731,37 @@ def plot_study_lines(rows: Sequence[Mapping[str, Any]], f_ref: float, path: Path
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)
+
+
+def plot_gain_map(robot: Robot, result: Mapping[str, Any], path: Path) -> Path:
+    """:func:`sims.experiments.gain_map.gain_map`'s result: Algorithm 2's gain along each line
+    from home (left) and on the plane through home (right), with the loop's gain margin."""
+    plt = _pyplot()
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.5))
+    for name, line in result["lines"].items():
+        s = np.array(line["samples"])
+        if s.size:
+            ax1.plot(s[:, 0], s[:, 1], lw=1.6, label=f"home -> {name}")
+    if result["margin"] is not None:
+        ax1.axhline(result["margin"], color="k", ls="--", lw=1, label="gain margin")
+    ax1.set_xlabel("distance from home, mm")
+    ax1.set_ylabel("gain of Algorithm 2")
+    ax1.set_yscale("log")
+    ax1.legend()
+    ax1.set_title(f"{robot.name}, payload {result['mass']:g} kg")
+    pl = np.array(result["plane"])
+    if pl.size:
+        sc = ax2.scatter(pl[:, 0], pl[:, 1], c=np.log10(pl[:, 2]), cmap="viridis", s=40)
+        fig.colorbar(sc, ax=ax2, label="log10 gain")
+        if result["margin"] is not None:
+            over = pl[:, 2] > result["margin"]
+            ax2.scatter(pl[over, 0], pl[over, 1], marker="x", color="r", s=25, label="above margin")
+            ax2.legend(loc="lower left", fontsize=8)
+    ax2.set_xlabel("x, m")
+    ax2.set_ylabel("y, m")
+    ax2.set_aspect("equal")
+    ax2.set_title("plane through home (R = I)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)

@@ -21,6 +21,7 @@ import numpy as np
 from sims.cosim.master import Result
 from sims.experiments.comparison import comparison_section, measure_cost, run_comparison
 from sims.experiments.figures import plot_figure6, plot_figure7, plot_figure8
+from sims.experiments.gain_study import alpha_max_hold
 from sims.experiments.scenarios import (
     CONTROLLER_FMUS,
     NOMINAL,
@@ -136,8 +137,7 @@ def reproduce(
             summary, res = disturbance(
                 pos, ctrl, settings, t_place=T_PLACE, t_hold=T_HOLD, out_dir=runs_dir
             )
-            loaded = (res.time >= T_PLACE + T_HOLD - 0.5) & (res.time < T_PLACE + T_HOLD)
-            summary["alpha_max_w"] = float(res["Controller.alpha_norm"][loaded].max())
+            summary["alpha_max_w"] = alpha_max_hold(res, T_PLACE, T_HOLD)
             table2[(pos, ctrl)] = summary
             forces[("disturbance", pos, ctrl)] = (res.vector("Plant", "f"), summary["wall_s"])
             supervision.append(_supervision(f"disturbance {pos} {ctrl.upper()}", res))
@@ -174,8 +174,10 @@ def reproduce(
                 )
     plot_figure8(fig8, out_dir / "figure8_trajectories.png")
     from sims.experiments.faults import run_faults
+    from sims.experiments.gain_study import normalization_runs
 
     faults = run_faults(settings, log=log)
+    gain_rows = normalization_runs(settings, table2, traj, t_place=T_PLACE, t_hold=T_HOLD, log=log)
     comp = run_comparison(settings, runs_dir, log)
     for preset, fig in comp["figure"].items():
         suffix = "" if preset == settings.preset else f"_{preset}"
@@ -190,6 +192,13 @@ def reproduce(
 
     ws = {m: workspace_report(NOMINAL, method=m) for m in ("lp", "improved-closed-form")}
     equivalence = compare_controller_fmus(forces, settings, compare_fmus, log=log)
+    from sims.experiments.gain_map import gain_map
+
+    margin_db = tuning_info["paper_margins_fmu_pid"]["gain_margin_db"]
+    maps = {
+        "platform only": gain_map(NOMINAL, margin_db, 0.0),
+        f"{PAYLOAD_MASS} kg": gain_map(NOMINAL, margin_db, PAYLOAD_MASS),
+    }
     wall = time.perf_counter() - t0
     summary = {
         "table2": [dict(v, paper=PAPER_TABLE2[k]) for k, v in table2.items()],
@@ -205,6 +214,12 @@ def reproduce(
         "tuning": tuning_info,
         "faults": faults["faults"],
         "supervision": supervision,
+        "gain_normalization": gain_rows,
+        "gain_map": {
+            label: {k: v for k, v in m.items() if k not in ("lines", "plane")}
+            | {"first_unstable_mm": {n: x["first_unstable_mm"] for n, x in m["lines"].items()}}
+            for label, m in maps.items()
+        },
         "reproduce_wall_s": wall,
     }
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
@@ -224,6 +239,9 @@ def reproduce(
         fh.write("\n" + "\n".join(tuning_section) + "\n")
         fh.write("\n" + "\n".join(controller_fmu_section(equivalence, wall)) + "\n")
         fh.write("\n" + "\n".join(faults_section(faults, supervision)) + "\n")
+        from sims.experiments.gain_study import gain_section
+
+        fh.write("\n" + "\n".join(gain_section(gain_rows, maps, margin_db)) + "\n")
     return summary
 
 
@@ -430,24 +448,17 @@ def _ramp_study(settings: Settings, main: dict[str, Any], log: Any = print) -> l
 
 def eq13_nullspace_gain(position: str, f: np.ndarray) -> float:
     """Largest gain of the FCN's force correction in the nullspace at forces ``f`` (N) and the
-    pose ``position``: the largest singular value of ``d alpha / d f N`` (Eqs. 9-14 linearized
-    by central differences, N of Algorithm 1 at the pose, the paper's p_scale). 1 where all
-    forces are within their limits (p = 1, alpha = -N^T f^); above 1 the loop gain of the PID's
-    loop is raised by this factor."""
+    pose ``position``: :func:`fcn_fmu.algorithm.algorithm_gain` (the largest singular value of
+    N^T d Delta f / d f N, Eqs. 9-14 linearized in closed form) with N of Algorithm 1 at the
+    pose and the paper's p_scale. 1 where all forces are within their limits (p = 1, alpha =
+    -N^T f^); above 1 the loop gain of the PID's loop is raised by this factor."""
     from cdpr import POSITIONS, inverse_kinematics
-    from fcn_fmu.algorithm import continuous_nullspace, force_correction
+    from fcn_fmu.algorithm import algorithm_gain, continuous_nullspace
     from sims.experiments.scenarios import P_SCALE
 
     kin = inverse_kinematics(NOMINAL, np.r_[POSITIONS[position], 0.0, 0.0, 0.0], "pulley")
     N = continuous_nullspace(kin.AT)
-    f = np.asarray(f, dtype=float)
-    h = 1e-6
-
-    def alpha(ff: np.ndarray) -> np.ndarray:
-        return force_correction(ff, N, NOMINAL.f_ref, NOMINAL.f_min, NOMINAL.f_max, P_SCALE)[0]
-
-    J = np.column_stack([(alpha(f + h * e) - alpha(f - h * e)) / (2 * h) for e in np.eye(f.size)])
-    return float(np.linalg.svd(J @ N, compute_uv=False)[0])
+    return algorithm_gain(f, N, NOMINAL.f_ref, NOMINAL.f_min, NOMINAL.f_max, P_SCALE)
 
 
 def _limits_hit(f: list[float]) -> str | None:

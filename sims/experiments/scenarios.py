@@ -40,6 +40,9 @@ __all__ = [
     "PAYLOAD_RAMP_S",
     "SETTLE_FRACTION",
     "SUPERVISOR_OUTPUTS",
+    "run_parameters",
+    "run_system",
+    "save_run",
     "Settings",
     "CONTROLLER_FMUS",
     "with_controller_fmu",
@@ -310,7 +313,10 @@ def robot_parameters(
     }
 
 
-def _params(settings: Settings, controller: str, x_start: np.ndarray) -> dict[str, Any]:
+def run_parameters(settings: Settings, controller: str, x_start: np.ndarray) -> dict[str, Any]:
+    """The FMU parameters of a run of ``controller`` starting at rest at ``x_start`` (6,): the
+    plant preset, the controller's mode, the robot's start values, the start pose, then the
+    settings' own ``parameters``."""
     if controller not in CONTROLLERS:
         raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
     p: dict[str, Any] = {"Plant.preset": settings.preset}
@@ -337,13 +343,15 @@ def _system(settings: Settings, controller: str) -> SystemSpec:
     return read_ssd(MPC_LOOP_SSD if controller == "mpc" else loop_path(settings))
 
 
-def _run(
+def run_system(
     settings: Settings,
     params: dict[str, Any],
     stop_time: float,
     inputs: dict | None = None,
     system: SystemSpec | None = None,
 ) -> tuple[Result, float]:
+    """Run ``system`` (default: the settings' FCN/IK loop) with ``params`` for ``stop_time`` s
+    (remote components substituted, the supervisor's outputs recorded); (result, wall s)."""
     spec = system if system is not None else read_ssd(loop_path(settings))
     spec = with_controller_fmu(spec, settings.controller_fmu)
     if settings.remote:
@@ -446,7 +454,8 @@ def p_measure(f: np.ndarray, robot: Robot | None = None) -> np.ndarray | float:
     return violation_p(f, robot.f_min, robot.f_max, P_SCALE)
 
 
-def _save(out_dir: Path | None, name: str, res: Result, summary: dict[str, Any]) -> None:
+def save_run(out_dir: Path | None, name: str, res: Result, summary: dict[str, Any]) -> None:
+    """Write ``<out_dir>/<name>.csv`` and ``.json`` (nothing if ``out_dir`` is None)."""
     if out_dir is None:
         return
     out_dir = Path(out_dir)
@@ -498,7 +507,7 @@ def disturbance(
                 f"{PAYLOAD_MASS} kg is the Mini's)"
             )
         mass = PAYLOAD_MASS
-    params = _params(settings, controller, x)
+    params = run_parameters(settings, controller, x)
     for i, v in enumerate(x, start=1):
         params[f"Trajectory.x_goal[{i}]"] = float(v)
     t_remove = t_place + t_hold
@@ -509,7 +518,7 @@ def disturbance(
         off = min(max((t - t_remove) / ramp, 0.0), 1.0)
         return mass * (on - off)
 
-    res, wall = _run(
+    res, wall = run_system(
         settings,
         params,
         stop,
@@ -547,7 +556,7 @@ def disturbance(
         "sim_s": stop,
         "wall_s": wall,
     }
-    _save(out_dir, f"disturbance_{name}_{controller}", res, summary)
+    save_run(out_dir, f"disturbance_{name}_{controller}", res, summary)
     return summary, res
 
 
@@ -585,7 +594,7 @@ def trajectory(
     robot = settings.nominal
     x0, x1 = robot_home(robot), pose_of(target, robot)
     profile = PointToPoint(x0, x1, speed, a_max, t_start)
-    params = _params(settings, controller, x0)
+    params = run_parameters(settings, controller, x0)
     for i, v in enumerate(x1, start=1):
         params[f"Trajectory.x_goal[{i}]"] = float(v)
     params.update(
@@ -598,7 +607,7 @@ def trajectory(
     params.update(settings.parameters)
     t_stop = profile.t_end
     stop = float(np.ceil((t_stop + t_after) / settings.step) * settings.step)
-    res, wall = _run(settings, params, stop, system=_system(settings, controller))
+    res, wall = run_system(settings, params, stop, system=_system(settings, controller))
     summary = _motion_summary(res, t_start, t_stop, controller, robot)
     summary.update(_window_summary(res, profile, robot))
     name = _target_name(target, x1)
@@ -614,7 +623,7 @@ def trajectory(
             "wall_s": wall,
         }
     )
-    _save(out_dir, f"trajectory_{name}_{speed:g}_{controller}", res, summary)
+    save_run(out_dir, f"trajectory_{name}_{speed:g}_{controller}", res, summary)
     return summary, res
 
 
@@ -687,7 +696,7 @@ def static_line(
     )
     params = {
         k: v
-        for k, v in _params(settings, controller, x0).items()
+        for k, v in run_parameters(settings, controller, x0).items()
         if not k.startswith("Trajectory.")
     }
     period = ramp + hold
@@ -704,7 +713,7 @@ def static_line(
         f"Controller.x_des[{i + 1}]": (lambda t, i=i: x0[i] + s_of(t) * (x1[i] - x0[i]))
         for i in range(6)
     }
-    res, wall = _run(settings, params, stop, inputs=inputs, system=spec)
+    res, wall = run_system(settings, params, stop, inputs=inputs, system=spec)
     t = res.time
     rows = []
     length = float(np.linalg.norm(x1[:3] - x0[:3]))
@@ -745,5 +754,5 @@ def static_line(
         "sim_s": stop,
         "wall_s": wall,
     }
-    _save(out_dir, f"trajectory_{name}_0_{controller}", res, summary)
+    save_run(out_dir, f"trajectory_{name}_0_{controller}", res, summary)
     return summary, res

@@ -18,7 +18,7 @@ from fmpy.fmi1 import FMICallException
 from cdpr import inverse_kinematics, ipanema_mini
 from fcn_fmu.algorithm import PAPER_GAINS, FcnController
 from fcn_fmu.slave import T_F_DEFAULT
-from fcn_fmu.supervisor import SupervisorParams
+from fcn_fmu.supervisor import SUPERVISOR_PARAMETERS, SupervisorParams
 
 FMI2_DISCARD = 2
 DT = 1e-3
@@ -29,6 +29,8 @@ L_CMD = [f"l_cmd[{i}]" for i in range(1, M + 1)]
 ALPHA = [f"alpha[{i}]" for i in range(1, N_NULL + 1)]
 BETA = [f"beta[{i}]" for i in range(1, N_NULL + 1)]
 OUTPUTS = L_CMD + ALPHA + BETA + ["p", "f_mean", "alpha_norm", "beta_norm"]
+# after T_f: the fault supervisor's (issue 22), then Algorithm 2's gain (issue 24)
+LATER_OUTPUTS = ["fault", "fault_cable", "fcn_active", "limited", "fcn_gain"]
 # constant measured forces away from f_ref = 17.5 N, two of them beyond the limits [10, 25] N
 FORCES = np.array([15.0, 16.5, 19.0, 17.0, 26.0, 14.0, 9.0, 18.5])
 
@@ -109,7 +111,7 @@ def test_fmpy_validate_finds_no_problem(controller_fmu: Path) -> None:
     assert md.coSimulation.modelIdentifier == "FcnController"
     assert md.coSimulation.canGetAndSetFMUstate
     by_name = {v.name: v for v in md.modelVariables}
-    assert {u.variable.name for u in md.outputs} == set(OUTPUTS)
+    assert {u.variable.name for u in md.outputs} == set(OUTPUTS + LATER_OUTPUTS)
     assert by_name["enable_fcn"].type == "Boolean" and by_name["kinematics"].type == "String"
     assert float(by_name["sample_time"].start) == 1e-3
 
@@ -126,7 +128,13 @@ def test_defaults_are_the_papers_gains_and_the_derivative_filter(controller_fmu:
     t_f = by_name["T_f"]
     assert float(t_f.start) == T_F_DEFAULT == 0.0005
     assert t_f.causality == "parameter" and t_f.unit == "s"
-    others = [v.valueReference for v in by_name.values() if v.name not in ("T_f", "_error_code")]
+    # what came later (issues 22, 24) follows T_f: the variables of the supervisor, then the gain
+    later = {name for name, _, _ in SUPERVISOR_PARAMETERS} | set(LATER_OUTPUTS)
+    later |= {"f_valid", "gain_normalization"}
+    assert min(by_name[n].valueReference for n in later) > t_f.valueReference
+    others = [
+        v.valueReference for v in by_name.values() if v.name not in {"T_f", "_error_code"} | later
+    ]
     assert t_f.valueReference > max(others)
 
 

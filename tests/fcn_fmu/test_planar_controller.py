@@ -31,6 +31,7 @@ from fcn_fmu.algorithm import (
     locked_coordinates_error,
 )
 from fcn_fmu.stationary import stationary_forces
+from fcn_fmu.supervisor import SupervisorParams
 
 ROBOT = shipped_robot("kntu_planar")
 EPS = float(np.finfo(float).eps)
@@ -145,7 +146,9 @@ def test_one_cycle_is_the_public_functions_on_the_robots_rows(robot_name: str) -
             (robot.f_max - robot.f_min) / (ROBOT.f_max - ROBOT.f_min)
         )
     gains = {"K_p": 0.206, "K_i": 14.3, "K_d": 0.0063}
-    controller = FcnController(robot, **gains)
+    # the public functions have no fault supervisor: it is off here (its tests:
+    # tests/fcn_fmu/test_supervisor.py)
+    controller = FcnController(robot, **gains, supervisor=SupervisorParams.inactive())
     expected = _composed(robot, x, f, **gains)
     for k in range(x.shape[0]):
         o = controller.step(x[k], f[k])

@@ -52,10 +52,14 @@ def test_a_dead_sensor_falls_back_and_is_logged_once(open_fmu, controller):
     assert _outputs(inst) == (0, 0, True, False)
     dead = f.copy()
     dead[3] = 0.0
-    for k in range(10, 10 + 150):  # 150 ms: beyond t_fallback (100 ms)
+    _step(inst, 10, dead)
+    assert _outputs(inst)[:3] == (4, 4, False)  # a jump on cable 4: FCN off
+    for k in range(11, 11 + 150):  # 150 ms: beyond t_fallback (100 ms)
         _step(inst, k, dead)
+    # the jump is an event; the constant 0 N is no frozen fault while nothing winds the cables
+    # (FCN's beta was ~0 at home): still in fallback, t_recover (0.5 s) not over
     fault, cable, active, _ = _outputs(inst)
-    assert fault != 0 and cable == 4 and not active
+    assert (fault, cable, active) == (0, 0, False)
     np.testing.assert_allclose(inst.real(*L_CMD), l_ik, rtol=0, atol=1e-12)  # back in IK
     logged = [m for _, _, m in inst.messages if "fault" in m and "cable 4" in m]
     assert len(logged) == 1, inst.messages

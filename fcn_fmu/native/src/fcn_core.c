@@ -301,6 +301,71 @@ FCN_API FcnStatus fcn_nullspace(double AT[FCN_N][FCN_M], double N_tilde[FCN_M][F
     return FCN_OK;
 }
 
+/* fcn_fmu.algorithm._jacobi_sweeps: one-sided (Hestenes) Jacobi on the columns W[j] of a
+   k x k matrix, V[j] rotated with them: pairs of columns are rotated until they are orthogonal
+   (then W = U Sigma and the column norms are the singular values). Shared by the polar factor
+   (fcn_polar_jacobi) and fcn_sigma_max. */
+static void fcn_jacobi_sweeps(double W[FCN_K][FCN_K], double V[FCN_K][FCN_K])
+{
+    int i, pq, q, sweep;
+    for (sweep = 0; sweep < FCN_JACOBI_MAX_SWEEPS; sweep++) {
+        int rotated = 0;
+        for (pq = 0; pq < FCN_K - 1; pq++) {
+            for (q = pq + 1; q < FCN_K; q++) {
+                double alpha = 0.0, beta = 0.0, gamma = 0.0, zeta, tn, cs, sn;
+                for (i = 0; i < FCN_K; i++) {
+                    alpha += W[pq][i] * W[pq][i];
+                    beta += W[q][i] * W[q][i];
+                    gamma += W[pq][i] * W[q][i];
+                }
+                if (gamma == 0.0 || fabs(gamma) <= 1e-15 * sqrt(alpha * beta)) {
+                    continue;
+                }
+                rotated = 1;
+                zeta = (beta - alpha) / (2.0 * gamma);
+                if (fabs(zeta) > 1e150) {
+                    tn = 0.5 / zeta;
+                } else {
+                    tn = (zeta >= 0.0 ? 1.0 : -1.0) / (fabs(zeta) + sqrt(1.0 + zeta * zeta));
+                }
+                cs = 1.0 / sqrt(1.0 + tn * tn);
+                sn = cs * tn;
+                for (i = 0; i < FCN_K; i++) {
+                    const double wp = W[pq][i], wq = W[q][i];
+                    const double vp = V[pq][i], vq = V[q][i];
+                    W[pq][i] = cs * wp - sn * wq;
+                    W[q][i] = sn * wp + cs * wq;
+                    V[pq][i] = cs * vp - sn * vq;
+                    V[q][i] = sn * vp + cs * vq;
+                }
+            }
+        }
+        if (!rotated) {
+            break;
+        }
+    }
+}
+
+FCN_API double fcn_sigma_max(double M[FCN_K][FCN_K])
+{
+    double W[FCN_K][FCN_K]; /* W[j] and V[j]: column j */
+    double V[FCN_K][FCN_K];
+    double best = 0.0;
+    int i, j;
+    for (j = 0; j < FCN_K; j++) {
+        for (i = 0; i < FCN_K; i++) {
+            W[j][i] = M[i][j];
+            V[j][i] = i == j ? 1.0 : 0.0;
+        }
+    }
+    fcn_jacobi_sweeps(W, V);
+    for (j = 0; j < FCN_K; j++) {
+        const double sigma = fcn_norm2(W[j], FCN_K);
+        best = sigma > best ? sigma : best; /* Python's max(best, sigma) */
+    }
+    return best;
+}
+
 #if FCN_K > 2 || defined(FCN_PROCRUSTES_JACOBI)
 /* fcn_fmu.algorithm.polar_newton_schulz_kernel, operation for operation: E = I - X^T X from the
    column dot products of its upper triangle (mirrored), ||E||_F^2 over (p, q >= p) in row
@@ -370,7 +435,7 @@ static void fcn_polar_jacobi(double M[FCN_K][FCN_K], double Q[FCN_K][FCN_K])
     double sigma[FCN_K];
     int ok[FCN_K];
     double sigma_max = 0.0;
-    int i, j, pq, q, sweep, pass, t;
+    int i, j, pass, t;
 
     for (j = 0; j < FCN_K; j++) {
         for (i = 0; i < FCN_K; i++) {
@@ -378,42 +443,7 @@ static void fcn_polar_jacobi(double M[FCN_K][FCN_K], double Q[FCN_K][FCN_K])
             V[j][i] = i == j ? 1.0 : 0.0;
         }
     }
-    for (sweep = 0; sweep < FCN_JACOBI_MAX_SWEEPS; sweep++) {
-        int rotated = 0;
-        for (pq = 0; pq < FCN_K - 1; pq++) {
-            for (q = pq + 1; q < FCN_K; q++) {
-                double alpha = 0.0, beta = 0.0, gamma = 0.0, zeta, tn, cs, sn;
-                for (i = 0; i < FCN_K; i++) {
-                    alpha += W[pq][i] * W[pq][i];
-                    beta += W[q][i] * W[q][i];
-                    gamma += W[pq][i] * W[q][i];
-                }
-                if (gamma == 0.0 || fabs(gamma) <= 1e-15 * sqrt(alpha * beta)) {
-                    continue;
-                }
-                rotated = 1;
-                zeta = (beta - alpha) / (2.0 * gamma);
-                if (fabs(zeta) > 1e150) {
-                    tn = 0.5 / zeta;
-                } else {
-                    tn = (zeta >= 0.0 ? 1.0 : -1.0) / (fabs(zeta) + sqrt(1.0 + zeta * zeta));
-                }
-                cs = 1.0 / sqrt(1.0 + tn * tn);
-                sn = cs * tn;
-                for (i = 0; i < FCN_K; i++) {
-                    const double wp = W[pq][i], wq = W[q][i];
-                    const double vp = V[pq][i], vq = V[q][i];
-                    W[pq][i] = cs * wp - sn * wq;
-                    W[q][i] = sn * wp + cs * wq;
-                    V[pq][i] = cs * vp - sn * vq;
-                    V[q][i] = sn * vp + cs * vq;
-                }
-            }
-        }
-        if (!rotated) {
-            break;
-        }
-    }
+    fcn_jacobi_sweeps(W, V);
     for (j = 0; j < FCN_K; j++) {
         sigma[j] = fcn_norm2(W[j], FCN_K);
         sigma_max = sigma[j] > sigma_max ? sigma[j] : sigma_max;
@@ -614,6 +644,113 @@ FCN_API double fcn_force_correction(const double f[FCN_M], double N[FCN_M][FCN_K
         alpha[k] = sum;
     }
     return p;
+}
+
+/* fcn_fmu.algorithm.algorithm_gain_kernel, operation for operation (its docstring derives it):
+   with u = f^ / max|f^_i| and g = s(u, p) (Eq. 11), the derivative of Delta f (Eq. 13) is
+   J = -(g f^T / (|g| |f^|) + |f^| (I - g g^T / |g|^2) D / |g|), D = diag(p |u|^(p-1)) / sigma
+   + (g ln|u|) dp^T (dp: Eq. 12's gradient, shared equally among the cables tied for the
+   largest violation within FCN_GAIN_TIE_TOL); the gain is sigma_max(N^T J N). All on the stack
+   (about 2 m^2 + m k + k^2 doubles). */
+FCN_API double fcn_algorithm_gain(const double f[FCN_M], double N[FCN_M][FCN_K], double f_ref,
+                                  double f_min, double f_max, double p_scale)
+{
+    double dp[FCN_M], u[FCN_M], g[FCN_M];
+    double J[FCN_M][FCN_M], PD[FCN_M][FCN_M], JN[FCN_M][FCN_K], M[FCN_K][FCN_K];
+    double hi = f[0], lo = f[0], violation = 0.0, p, sigma = 0.0, norm2 = 0.0, nf, g2 = 0.0, ng;
+    double tied = 0.0;
+    int i, j, q, a;
+
+    /* cdpr.forces.limit_violation_kernel: max(0.0, hi - f_max, f_min - lo) */
+    for (i = 1; i < FCN_M; i++) {
+        hi = f[i] > hi ? f[i] : hi;
+        lo = f[i] < lo ? f[i] : lo;
+    }
+    if (hi - f_max > violation) {
+        violation = hi - f_max;
+    }
+    if (f_min - lo > violation) {
+        violation = f_min - lo;
+    }
+    if (violation == 0.0) {
+        return 1.0; /* Eq. 10: Delta f = -(f - f_ref), d alpha / d b = -I */
+    }
+    p = 1.0 + p_scale * violation;
+    /* Eq. 12's gradient: +-p_scale at the cable of the largest violation, shared equally among
+       the cables tied for it (the mean of the one-sided derivatives) */
+    for (i = 0; i < FCN_M; i++) {
+        dp[i] = 0.0;
+        if (f[i] - f_max >= violation - FCN_GAIN_TIE_TOL) {
+            dp[i] += p_scale;
+            tied += 1.0;
+        }
+        if (f_min - f[i] >= violation - FCN_GAIN_TIE_TOL) {
+            dp[i] -= p_scale;
+            tied += 1.0;
+        }
+    }
+    for (i = 0; i < FCN_M; i++) {
+        dp[i] /= tied;
+    }
+    for (i = 0; i < FCN_M; i++) {
+        const double d = f[i] - f_ref;
+        sigma = fabs(d) > sigma ? fabs(d) : sigma;
+        norm2 += d * d;
+    }
+    if (sigma == 0.0) {
+        return 1.0;
+    }
+    nf = sqrt(norm2);
+    for (i = 0; i < FCN_M; i++) {
+        u[i] = (f[i] - f_ref) / sigma;
+        g[i] = u[i] != 0.0 ? copysign(pow(fabs(u[i]), p), u[i]) : 0.0;
+        g2 += g[i] * g[i];
+    }
+    ng = sqrt(g2);
+    /* D = d s(f^, p) / d f^ up to a factor along s (killed by the projection below) */
+    for (i = 0; i < FCN_M; i++) {
+        const double gl = u[i] != 0.0 ? g[i] * log(fabs(u[i])) : 0.0;
+        for (j = 0; j < FCN_M; j++) {
+            J[i][j] = gl * dp[j];
+        }
+        J[i][i] += u[i] != 0.0 ? p * pow(fabs(u[i]), p - 1.0) / sigma : 0.0;
+    }
+    /* P = I - g^ g^T applied to D, then J = -(g^ f^T / |f^| + |f^| P D / |g|) */
+    for (j = 0; j < FCN_M; j++) {
+        double proj = 0.0;
+        for (i = 0; i < FCN_M; i++) {
+            proj += g[i] * J[i][j];
+        }
+        proj /= g2;
+        for (i = 0; i < FCN_M; i++) {
+            PD[i][j] = J[i][j] - g[i] * proj;
+        }
+    }
+    for (i = 0; i < FCN_M; i++) {
+        for (j = 0; j < FCN_M; j++) {
+            J[i][j] = -((g[i] / ng) * (f[j] - f_ref) / nf + nf * PD[i][j] / ng);
+        }
+    }
+    /* N^T J N (k x k) */
+    for (i = 0; i < FCN_M; i++) {
+        for (q = 0; q < FCN_K; q++) {
+            double acc = 0.0;
+            for (j = 0; j < FCN_M; j++) {
+                acc += J[i][j] * N[j][q];
+            }
+            JN[i][q] = acc;
+        }
+    }
+    for (a = 0; a < FCN_K; a++) {
+        for (q = 0; q < FCN_K; q++) {
+            double acc = 0.0;
+            for (i = 0; i < FCN_M; i++) {
+                acc += N[i][a] * JN[i][q];
+            }
+            M[a][q] = acc;
+        }
+    }
+    return fcn_sigma_max(M);
 }
 
 FCN_API void fcn_pid_step(const FcnParams *p, FcnMemory *mem, const double alpha[FCN_K],
@@ -904,6 +1041,8 @@ FCN_API FcnStatus fcn_cycle(const FcnParams *p, FcnMemory *mem, const double x_d
     double AT6[FCN_SPATIAL_N][FCN_M];
     double AT[FCN_N][FCN_M];
     double delta_l[FCN_M];
+    double alpha_scaled[FCN_K];
+    const double *alpha_in = out->alpha; /* the PID's input */
     double a2 = 0.0, b2 = 0.0;
     int i, k, mask, mode, integrated = 0;
     FcnStatus status;
@@ -922,6 +1061,14 @@ FCN_API FcnStatus fcn_cycle(const FcnParams *p, FcnMemory *mem, const double x_d
         return status;
     }
     out->p = fcn_force_correction(f, mem->N, f_ref, p->f_min, p->f_max, p->p_scale, out->alpha);
+    out->fcn_gain = fcn_algorithm_gain(f, mem->N, f_ref, p->f_min, p->f_max, p->p_scale);
+    if (p->gain_normalization && out->fcn_gain > 1.0) {
+        /* alpha / max(1, fcn_gain): the loop's gain at any state is its gain at p = 1 */
+        for (k = 0; k < FCN_K; k++) {
+            alpha_scaled[k] = out->alpha[k] / out->fcn_gain;
+        }
+        alpha_in = alpha_scaled;
+    }
     /* the supervisor (fcn_fmu.algorithm.fcn_cycle_kernel): detection, then the mode from the
        causes; mem->beta is the beta applied in the last cycle, then in this one */
     mask = fcn_supervisor_detect(&p->sup, sup, f, f_valid, p->k_c);
@@ -947,11 +1094,11 @@ FCN_API FcnStatus fcn_cycle(const FcnParams *p, FcnMemory *mem, const double x_d
         }
         integrated = f_valid && (mode == FCN_SUP_NORMAL || mode == FCN_SUP_RECOVER);
         if (integrated && mode == FCN_SUP_NORMAL) {
-            fcn_pid_step(p, mem, out->alpha, mem->beta);
+            fcn_pid_step(p, mem, alpha_in, mem->beta);
         } else if (integrated) {
             double beta_pid[FCN_K];
             const double s = sup->s;
-            fcn_pid_step(p, mem, out->alpha, beta_pid);
+            fcn_pid_step(p, mem, alpha_in, beta_pid);
             for (k = 0; k < FCN_K; k++) {
                 mem->beta[k] = (1.0 - s) * sup->beta_from[k] + s * beta_pid[k];
             }
@@ -991,7 +1138,7 @@ FCN_API FcnStatus fcn_cycle(const FcnParams *p, FcnMemory *mem, const double x_d
     out->beta_norm = sqrt(b2);
     if (!fcn_all_finite(out->l_cmd, FCN_M) || !fcn_all_finite(out->alpha, FCN_K) ||
         !fcn_all_finite(out->beta, FCN_K) || !isfinite(out->p) || !isfinite(out->f_mean) ||
-        !isfinite(out->alpha_norm) || !isfinite(out->beta_norm)) {
+        !isfinite(out->alpha_norm) || !isfinite(out->beta_norm) || !isfinite(out->fcn_gain)) {
         return FCN_NOT_FINITE;
     }
     return FCN_OK;

@@ -4,7 +4,9 @@
  *   x_des --IK--> l, A^T --Alg. 1--> N --Alg. 2 (measured f)--> alpha --PID--> beta
  *         --Eq. 19--> Delta l,      l_cmd = l + Delta l
  *
- * with the fault supervisor of fcn_fmu/supervisor.py (docs/faults.md) between Algorithm 2 and
+ * with the local gain of Algorithm 2 (fcn_algorithm_gain, the output fcn_gain; with
+ * gain_normalization the PID's input is alpha / max(1, fcn_gain), docs/fcn-gain.md) and
+ * the fault supervisor of fcn_fmu/supervisor.py (docs/faults.md) between Algorithm 2 and
  * the PID: per-cable detection (range, frozen, jump; lost frames from f_valid), the reaction
  * (fallback: beta ramped to 0 and the PID frozen; hold: beta held; error: FCN_FAULT), the
  * recovery (the PID restarted and blended in), and the rate and magnitude limits of Delta l
@@ -87,6 +89,13 @@
    matrices this small; 60 is a bound that keeps the loop bounded. */
 #ifndef FCN_JACOBI_MAX_SWEEPS
 #define FCN_JACOBI_MAX_SWEEPS 60
+#endif
+
+/* Forces this close (N) to the largest violation of Eq. 12 count as tied for it in
+   fcn_algorithm_gain (fcn_fmu.algorithm.GAIN_TIE_TOL, whose value it must be): d p / d f is
+   shared equally among them. */
+#ifndef FCN_GAIN_TIE_TOL
+#define FCN_GAIN_TIE_TOL 1e-9
 #endif
 
 /* A^T counts as rank deficient when a diagonal element of R in A = QR is at most this fraction
@@ -182,6 +191,8 @@ typedef struct {
     int has_pulleys;              /* any r_p > 0; else the pulley model is the point model */
     int kinematics;               /* FCN_KINEMATICS_POINT or FCN_KINEMATICS_PULLEY */
     int enable_fcn;               /* 0: plain IK, l_cmd = l (alpha, p still computed) */
+    int gain_normalization;       /* 1: the PID's input is alpha / max(1, fcn_gain) (issue 24,
+                                     docs/fcn-gain.md); 0: alpha, the paper's method */
     double K_p, K_i, K_d;         /* PID gains (Eq. 15): 1, 1/s, s */
     double T_f;                   /* derivative filter time constant, s (0: Eq. 15 exactly) */
     double p_scale;               /* slope of p (Eq. 12), 1/N */
@@ -212,6 +223,7 @@ typedef struct {
     double f_mean;        /* mean cable force (Eq. 20), N */
     double alpha_norm;    /* |alpha|, N */
     double beta_norm;     /* |beta|, N */
+    double fcn_gain;      /* local gain of Algorithm 2 (fcn_algorithm_gain; 1 for p = 1) */
     int fault;            /* the cycle's fault causes, FCN_FAULT_* bits */
     int fault_cable;      /* first cable with a latched cause (1-based; 1 if only LOST), 0 none */
     int fcn_active;       /* FCN corrects the forces (enable_fcn, mode normal or recover) */
@@ -279,6 +291,19 @@ FCN_API FcnStatus fcn_continuous_nullspace(double AT[FCN_N][FCN_M], FcnMemory *m
 FCN_API double fcn_force_correction(const double f[FCN_M], double N[FCN_M][FCN_K], double f_ref,
                             double f_min, double f_max, double p_scale, double alpha[FCN_K]);
 
+/* The largest singular value of M by the one-sided Jacobi sweeps of the polar factor
+   (fcn_fmu.algorithm.sigma_max_kernel, operation for operation); any m - n. */
+FCN_API double fcn_sigma_max(double M[FCN_K][FCN_K]);
+
+/* The local gain of Algorithm 2 at the forces f (fcn_fmu.algorithm.algorithm_gain_kernel,
+   operation for operation): sigma_max(N^T (d Delta f / d f) N), dimensionless; 1 for forces
+   within [f_min, f_max] (p = 1, Delta f = -f^) and for f = f_ref. Beyond the limits the
+   derivative of Eqs. 11-13 including p's dependence on f (Eq. 12); at its kinks: on a limit,
+   the feasible side's (1); cables tied for the largest violation (FCN_GAIN_TIE_TOL), the mean
+   of their one-sided derivatives. */
+FCN_API double fcn_algorithm_gain(const double f[FCN_M], double N[FCN_M][FCN_K], double f_ref,
+                                  double f_min, double f_max, double p_scale);
+
 /* The discrete PID of fcn_fmu.algorithm.Pid on each component of alpha: backward-Euler
    integral, backward-difference derivative low-passed with T_f (D_0 = 0). */
 FCN_API void fcn_pid_step(const FcnParams *p, FcnMemory *mem, const double alpha[FCN_K],
@@ -302,11 +327,12 @@ FCN_API void fcn_supervisor_params(FcnSupervisorParams *sp, double T, double f_p
                                    double t_fallback, double t_recover, double dl_max,
                                    double dl_rate_max);
 
-/* One controller cycle: IK, Algorithm 1, Algorithm 2, the fault supervisor, PID, Eq. 19 and the
-   limits of Delta l, at the spatial pose x_des (a pose with a locked coordinate other than 0 is
-   refused: FCN_LOCKED_POSE); f_valid 0: f is no new measurement (a lost frame). A fault with
-   on_fault = error returns FCN_FAULT. On failure mem may be partly updated and out is not
-   written completely. */
+/* One controller cycle: IK, Algorithm 1, Algorithm 2 and its gain (out->fcn_gain; with
+   p->gain_normalization and a gain > 1 the PID's input is alpha / gain), the fault supervisor,
+   PID, Eq. 19 and the limits of Delta l, at the spatial pose x_des (a pose with a locked
+   coordinate other than 0 is refused: FCN_LOCKED_POSE); f_valid 0: f is no new measurement (a
+   lost frame). A fault with on_fault = error returns FCN_FAULT. On failure mem may be partly
+   updated and out is not written completely. */
 FCN_API FcnStatus fcn_cycle(const FcnParams *p, FcnMemory *mem, const double x_des[6],
                             const double f[FCN_M], double f_ref, int f_valid, FcnOutput *out,
                             int *cable);

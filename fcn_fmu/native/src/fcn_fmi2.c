@@ -15,8 +15,9 @@
  *     complete, terminated, and the error state): a call out of its state (FMI 2.0, table of
  *     section 4.2.4) is an fmi2Error naming the call and the state, or the variable;
  *   - in Initialization Mode the outputs are those of the parameters and inputs set so far
- *     (computed by fmi2GetReal when something changed): l_cmd = the IK lengths of x_des, p and
- *     f_mean of f, alpha and beta 0 (ModelStructure/InitialUnknowns lists what each depends on);
+ *     (computed by fmi2GetReal when something changed): l_cmd = the IK lengths of x_des, p,
+ *     f_mean and fcn_gain of f, alpha and beta 0 (ModelStructure/InitialUnknowns lists what
+ *     each depends on);
  *   - every failure returns fmi2Error with a message through the logger (always, whether or not
  *     debug logging is on) and puts the instance into an error state: every later call except
  *     getters, FMU state functions, fmi2Terminate, fmi2Reset and fmi2FreeInstance is refused
@@ -75,7 +76,7 @@
    cut there; the full message was logged when the error happened). */
 #define FCN_ERROR_SIZE 512
 
-#define FCN_STATE_MAGIC "FCNSTAT3"
+#define FCN_STATE_MAGIC "FCNSTAT4"
 #define FCN_STATE_MAGIC_SIZE 8
 #define FCN_STATE_GUID_SIZE 64
 
@@ -545,6 +546,7 @@ static int fcn_build_params(FcnInstance *inst, const char *where)
     p->K_i = r[VR_K_I];
     p->K_d = r[VR_K_D];
     p->enable_fcn = inst->now.integer[VR_ENABLE_FCN];
+    p->gain_normalization = inst->now.integer[VR_GAIN_NORMALIZATION];
     p->kinematics = inst->now.kinematics;
     p->has_pulleys = 0;
     for (i = 0; i < FCN_M; i++) {
@@ -643,7 +645,8 @@ static int fcn_build_supervisor(FcnInstance *inst, const char *where)
 /* The outputs before the first cycle, from the parameters and inputs as they are now (the
    InitialUnknowns of interface.py's initial_dependencies), as FcnController.fmu gives them:
    l_cmd = the IK lengths of x_des (the PID is at rest: beta = 0, Delta l = 0), p (Eq. 12) and
-   f_mean (Eq. 20) of the measured f; alpha, beta and their norms 0 (no cycle has run). Checks
+   f_mean (Eq. 20) of the measured f, fcn_gain (fcn_algorithm_gain) of f with the first
+   cycle's nullspace basis at x_des; alpha, beta and their norms 0 (no cycle has run). Checks
    the parameters (fcn_build_params) and the pose, and computes the nullspace basis once, so that
    a singular robot fails here, not at step 1. 0 (and the error logged) on failure. */
 static int fcn_initial_outputs(FcnInstance *inst, const char *where)
@@ -654,7 +657,7 @@ static int fcn_initial_outputs(FcnInstance *inst, const char *where)
     double AT[FCN_N][FCN_M];
     double N_tilde[FCN_M][FCN_K];
     double alpha[FCN_K];
-    double p;
+    double p, gain;
     int i, k, cable = 0;
     FcnStatus status;
     if (!fcn_build_params(inst, where)) {
@@ -674,7 +677,10 @@ static int fcn_initial_outputs(FcnInstance *inst, const char *where)
     /* Eq. 12 as the cycle computes it (alpha of this call is not an output before a cycle) */
     p = fcn_force_correction(&r[VR_F], N_tilde, r[VR_F_REF], inst->now.params.f_min,
                              inst->now.params.f_max, inst->now.params.p_scale, alpha);
-    if (!fcn_all_finite(l, FCN_M) || !isfinite(p)) {
+    /* the gain of Algorithm 2 at f with that basis (N~: the first cycle's N) */
+    gain = fcn_algorithm_gain(&r[VR_F], N_tilde, r[VR_F_REF], inst->now.params.f_min,
+                              inst->now.params.f_max, inst->now.params.p_scale);
+    if (!fcn_all_finite(l, FCN_M) || !isfinite(p) || !isfinite(gain)) {
         fcn_log_status(inst, where, FCN_NOT_FINITE, 0);
         return 0;
     }
@@ -689,6 +695,7 @@ static int fcn_initial_outputs(FcnInstance *inst, const char *where)
     r[VR_F_MEAN] = fcn_mean_force(&r[VR_F]);
     r[VR_ALPHA_NORM] = 0.0;
     r[VR_BETA_NORM] = 0.0;
+    r[VR_FCN_GAIN] = gain;
     /* the supervisor has seen nothing yet; FCN is active if enabled */
     inst->now.integer[VR_FAULT] = 0;
     inst->now.integer[VR_FAULT_CABLE] = 0;
@@ -985,7 +992,7 @@ fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
         }
     }
     for (i = 0; i < nvr; i++) {
-        inst->now.integer[vr[i]] = value[i] ? 1 : 0; /* enable_fcn, f_valid */
+        inst->now.integer[vr[i]] = value[i] ? 1 : 0; /* enable_fcn, gain_normalization, f_valid */
     }
     inst->now.outputs_stale = 1;
     return fmi2OK;
@@ -1427,6 +1434,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     inst->now.integer[VR_FAULT_CABLE] = out.fault_cable;
     inst->now.integer[VR_FCN_ACTIVE] = out.fcn_active;
     inst->now.integer[VR_LIMITED] = out.limited;
+    inst->now.real[VR_FCN_GAIN] = out.fcn_gain;
     inst->now.time = currentCommunicationPoint + h;
     return fmi2OK;
 }

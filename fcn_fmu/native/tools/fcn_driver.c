@@ -8,8 +8,10 @@
  *
  * Usage:
  *   fcn_driver exercise STEPS   instantiate, STEPS steps along a motion, FMU state get/set/
- *                               serialize/deserialize/free, reset, then every bad-input case;
- *                               exit status 0 if every call returned what it must
+ *                               serialize/deserialize/free, reset, the fault supervisor, the
+ *                               gain-normalized FCN (gain_normalization true, fcn_gain > 1),
+ *                               then every bad-input case; exit status 0 if every call
+ *                               returned what it must
  *   fcn_driver time CYCLES      median time of one fcn_cycle and of one fmi2SetReal +
  *                               fmi2DoStep + fmi2GetReal, each over CYCLES calls, in us
  *                               (lines "fcn_native_step_us X", "fcn_native_c_dostep_us X")
@@ -96,7 +98,7 @@ static void motion(double t, double x[6], double f[FCN_M])
 }
 
 static fmi2ValueReference input_vr[6 + FCN_M + 1];
-static fmi2ValueReference output_vr[FCN_M + 2 * FCN_K + 4];
+static fmi2ValueReference output_vr[FCN_M + 2 * FCN_K + 5];
 
 static void init_vrs(void)
 {
@@ -119,11 +121,12 @@ static void init_vrs(void)
     output_vr[n++] = VR_P;
     output_vr[n++] = VR_F_MEAN;
     output_vr[n++] = VR_ALPHA_NORM;
-    output_vr[n] = VR_BETA_NORM;
+    output_vr[n++] = VR_BETA_NORM;
+    output_vr[n] = VR_FCN_GAIN;
 }
 
 #define N_IN (6 + FCN_M + 1)
-#define N_OUT (FCN_M + 2 * FCN_K + 4)
+#define N_OUT (FCN_M + 2 * FCN_K + 5)
 
 static fmi2Component start(const char *name)
 {
@@ -286,6 +289,33 @@ static void exercise(long steps)
         CHECK(step(c, 20e-3, out), "step from the restored state");
         CHECK(fmi2FreeFMUstate(c, &state) == fmi2OK, "free the state");
         CHECK(fmi2Terminate(c) == fmi2OK, "fmi2Terminate (faults)");
+    }
+    fmi2FreeInstance(c);
+
+    /* the gain-normalized FCN (issue 24): the same motion, whose forces leave the limits (fcn_gain
+       > 1 there), with gain_normalization true; an FMU state restores it */
+    c = start("gain_normalization");
+    {
+        fmi2Boolean on = fmi2True;
+        double gain_max = 0.0;
+        vr = VR_GAIN_NORMALIZATION;
+        CHECK(fmi2SetBoolean(c, &vr, 1, &on) == fmi2OK, "gain_normalization true");
+        CHECK(set_inputs(c, 0.0) == fmi2OK && fmi2ExitInitializationMode(c) == fmi2OK,
+              "exit init (gain_normalization)");
+        ok = 1;
+        for (k = 0; k < 1000 && ok; k++) {
+            ok = step(c, k * 1e-3, out);
+            gain_max = out[N_OUT - 1] > gain_max ? out[N_OUT - 1] : gain_max;
+        }
+        CHECK(ok && gain_max > 1.0, "steps with gain_normalization, fcn_gain > 1");
+        state = NULL;
+        CHECK(fmi2GetFMUstate(c, &state) == fmi2OK, "state with gain_normalization");
+        CHECK(step(c, 1.0, out), "step after the state");
+        CHECK(fmi2SetFMUstate(c, state) == fmi2OK && step(c, 1.0, again) &&
+                  memcmp(out, again, sizeof(out)) == 0,
+              "repeat with gain_normalization after set state");
+        CHECK(fmi2FreeFMUstate(c, &state) == fmi2OK, "free the state (gain_normalization)");
+        CHECK(fmi2Terminate(c) == fmi2OK, "fmi2Terminate (gain_normalization)");
     }
     fmi2FreeInstance(c);
 

@@ -14,7 +14,7 @@ import numpy as np
 from cdpr import Robot
 from fcn_fmu.native.package import SOURCE_DIR, WARNING_FLAGS, find_compiler
 
-__all__ = ["CoreController", "compile_core"]
+__all__ = ["CoreController", "compile_core", "core_function"]
 
 D, I = ctypes.c_double, ctypes.c_int
 
@@ -43,6 +43,34 @@ def compile_core(m: int, folder: Path, *, jacobi: bool = False, n: int = 6) -> c
     ]
     subprocess.run(command, check=True, capture_output=True, text=True)
     return ctypes.CDLL(str(out))
+
+
+def core_function(lib: ctypes.CDLL, name: str) -> object:
+    """A function of fcn_core.c on numpy-shaped arguments: ``fcn_sigma_max(M)`` (M: k x k) and
+    ``fcn_algorithm_gain(f, N, f_ref, f_min, f_max, p_scale)`` (f: m, N: m x k), each -> float."""
+    P = ctypes.POINTER(D)
+    fn = getattr(lib, name)
+    fn.restype = D
+    if name == "fcn_sigma_max":
+        fn.argtypes = [P]
+
+        def call(M: np.ndarray) -> float:
+            a = np.ascontiguousarray(M, dtype=np.float64)
+            return float(fn(a.ctypes.data_as(P)))
+
+        return call
+    if name == "fcn_algorithm_gain":
+        fn.argtypes = [P, P, D, D, D, D]
+
+        def gain(f, N, f_ref: float, f_min: float, f_max: float, p_scale: float) -> float:
+            f_ = np.ascontiguousarray(f, dtype=np.float64)
+            N_ = np.ascontiguousarray(N, dtype=np.float64)
+            return float(
+                fn(f_.ctypes.data_as(P), N_.ctypes.data_as(P), f_ref, f_min, f_max, p_scale)
+            )
+
+        return gain
+    raise ValueError(f"no binding for {name!r}")
 
 
 # fcn_core.h's FcnSupervisorParams (fcn_fmu.supervisor.SUP_PAR, on_fault an int)
@@ -95,6 +123,7 @@ def _structs(m: int, n: int = 6) -> tuple[type, type, type]:
             ("has_pulleys", I),
             ("kinematics", I),
             ("enable_fcn", I),
+            ("gain_normalization", I),
             *((name, D) for name in scalars),
             ("sup", SupervisorParams),
         ]
@@ -120,6 +149,7 @@ def _structs(m: int, n: int = 6) -> tuple[type, type, type]:
             ("f_mean", D),
             ("alpha_norm", D),
             ("beta_norm", D),
+            ("fcn_gain", D),
             *((name, I) for name in OUTPUT_FLAGS),
         ]
 
@@ -130,7 +160,7 @@ class CoreController:
     """fcn_cycle with the settings fcn_fmu.algorithm.FcnController takes (same keywords and
     defaults: the paper's gains, the robot file's force limits, k_c and cycle time, and the
     supervisor's parameters, by default SupervisorParams.defaults for the home lengths of the
-    kinematic model, as FcnController takes them)."""
+    kinematic model, as FcnController takes them; gain_normalization false)."""
 
     def __init__(
         self,
@@ -141,6 +171,7 @@ class CoreController:
         enable_fcn: bool = True,
         T_f: float = 0.0,
         supervisor: object | None = None,
+        gain_normalization: bool = False,
         **settings: float,
     ) -> None:
         from cdpr import inverse_kinematics
@@ -173,6 +204,7 @@ class CoreController:
         p.has_pulleys = int(robot.has_pulleys)
         p.kinematics = 1 if kinematics == "pulley" else 0
         p.enable_fcn = int(enable_fcn)
+        p.gain_normalization = int(gain_normalization)
         p.T_f = T_f
         for name in ("K_p", "K_i", "K_d", "p_scale", "f_min", "f_max", "k_c"):
             setattr(p, name, float(values[name]))
@@ -203,7 +235,7 @@ class CoreController:
 
     def step(self, x: np.ndarray, f: np.ndarray, f_ref: float, f_valid: bool = True) -> tuple:
         """One cycle: (l_cmd, alpha, beta, p, f_mean); raises on a failing status. The
-        supervisor's outputs: :meth:`flags`."""
+        supervisor's outputs: :meth:`flags`; the gain of Algorithm 2: :attr:`fcn_gain`."""
         status = self.lib.fcn_cycle(
             ctypes.byref(self.params),
             ctypes.byref(self.memory),
@@ -218,6 +250,11 @@ class CoreController:
             raise RuntimeError(f"fcn_cycle failed with status {status} (cable {self.cable.value})")
         o = self.output
         return np.array(o.l_cmd), np.array(o.alpha), np.array(o.beta), o.p, o.f_mean
+
+    @property
+    def fcn_gain(self) -> float:
+        """The last cycle's gain of Algorithm 2 (FcnOutput.fcn_gain)."""
+        return float(self.output.fcn_gain)
 
     def flags(self) -> tuple[int, ...]:
         """The last cycle's supervisor outputs (:data:`OUTPUT_FLAGS`)."""

@@ -29,6 +29,8 @@ __all__ = [
     "output_names",
     "max_abs_differences",
     "assert_equivalent",
+    "closed_loop_forces",
+    "closed_loop_run",
     "TOLERANCES",
     "FMI_ERROR",
 ]
@@ -67,7 +69,7 @@ def output_names(m: int, k: int) -> list[str]:
         [f"l_cmd[{i}]" for i in range(1, m + 1)]
         + [f"alpha[{i}]" for i in range(1, k + 1)]
         + [f"beta[{i}]" for i in range(1, k + 1)]
-        + ["p", "f_mean", "alpha_norm", "beta_norm"]
+        + ["p", "f_mean", "alpha_norm", "beta_norm", "fcn_gain"]
     )
 
 
@@ -217,7 +219,9 @@ def run_algorithm(
     for step in range(inputs.steps):
         for _ in range(cycles_per_step):
             o = controller.step(inputs.x_des[step], inputs.f[step], float(inputs.f_ref[step]))
-        rows[step] = [*o.l_cmd, *o.alpha, *o.beta, o.p, o.f_mean, o.alpha_norm, o.beta_norm]
+        rows[step] = [
+            *o.l_cmd, *o.alpha, *o.beta, o.p, o.f_mean, o.alpha_norm, o.beta_norm, o.fcn_gain
+        ]  # fmt: skip
     return {name: rows[:, i] for i, name in enumerate(output_names(m, k))}
 
 
@@ -234,9 +238,10 @@ def max_abs_differences(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> d
 
 
 # Open loop, native against the Python reference (test_native_equivalence's docstring): l_cmd
-# within 1e-12 m, alpha and beta within 1e-9 N, p and f_mean within 1e-12.
+# within 1e-12 m, alpha and beta within 1e-9 N, p and f_mean within 1e-12; fcn_gain (the gain
+# of Algorithm 2, dimensionless, 1 .. about 10 on these runs) within 1e-9.
 TOLERANCES = {"l_cmd": 1e-12, "alpha": 1e-9, "beta": 1e-9, "p": 1e-12, "f_mean": 1e-12}
-TOLERANCES |= {"alpha_norm": 1e-9, "beta_norm": 1e-9}
+TOLERANCES |= {"alpha_norm": 1e-9, "beta_norm": 1e-9, "fcn_gain": 1e-9}
 
 
 def assert_equivalent(native: dict, python: dict, label: str) -> dict[str, float]:
@@ -261,21 +266,42 @@ def closed_loop_forces(
     """The controller (the FMU in fmpy, or the Python algorithm with T_f for None) and ``plant``
     in a loop at the robot's cycle time along the desired poses ``x`` (steps, 6); the plant's
     cable forces, (steps, m)."""
+    return closed_loop_run(robot, plant, x, fmu, unzip, params, T_f)["f"]
+
+
+def closed_loop_run(
+    robot: Any,
+    plant: Any,
+    x: np.ndarray,
+    fmu: Path | None,
+    unzip: Path,
+    params: dict[str, Any],
+    T_f: float,
+    **algorithm_args: Any,
+) -> dict[str, np.ndarray]:
+    """:func:`closed_loop_forces` with the controller's diagnostics: {"f": the plant's cable
+    forces (steps, m), "fcn_gain", "beta_norm": the controller's outputs of each cycle
+    (steps,)}. ``params``: the FMU's parameters; ``algorithm_args``: the Python algorithm's
+    (FcnController keywords, e.g. gain_normalization=True)."""
     from fcn_fmu.algorithm import FcnController
 
     steps, m, dt = len(x), robot.m, robot.cycle_time
     forces = np.empty((steps, m))
+    diagnostics = np.empty((steps, 2))
     if fmu is None:
-        controller = FcnController(robot, T_f=T_f)
+        controller = FcnController(robot, T_f=T_f, **algorithm_args)
         for n in range(steps):
-            plant.l_cmd = controller.step(x[n], plant.f.copy(), robot.f_ref).l_cmd
+            o = controller.step(x[n], plant.f.copy(), robot.f_ref)
+            plant.l_cmd = o.l_cmd
             plant.step(dt)
             forces[n] = plant.f
-        return forces
+            diagnostics[n] = o.fcn_gain, o.beta_norm
+        return {"f": forces, "fcn_gain": diagnostics[:, 0], "beta_norm": diagnostics[:, 1]}
     with open_slave(fmu, unzip) as inst:
         ins = [inst.vr[f"x_des[{i}]"] for i in range(1, 7)]
         ins += [inst.vr[f"f[{i}]"] for i in range(1, m + 1)]
         outs = [inst.vr[f"l_cmd[{i}]"] for i in range(1, m + 1)]
+        outs += [inst.vr["fcn_gain"], inst.vr["beta_norm"]]
         inst.slave.setupExperiment(startTime=0.0)
         inst.set(params)
         inst.slave.enterInitializationMode()
@@ -284,7 +310,9 @@ def closed_loop_forces(
         for n in range(steps):
             inst.slave.setReal(ins, [*x[n], *plant.f])
             inst.slave.doStep(currentCommunicationPoint=n * dt, communicationStepSize=dt)
-            plant.l_cmd = np.array(inst.slave.getReal(outs))
+            values = np.array(inst.slave.getReal(outs))
+            plant.l_cmd = values[:m]
             plant.step(dt)
             forces[n] = plant.f
-    return forces
+            diagnostics[n] = values[m:]
+    return {"f": forces, "fcn_gain": diagnostics[:, 0], "beta_norm": diagnostics[:, 1]}

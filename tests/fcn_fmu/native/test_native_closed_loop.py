@@ -6,7 +6,10 @@
 * the closed loop gives the cable forces of FcnController.fmu within 1e-9 N on shortened
   disturbance, trajectory and static runs, IK and FCN (measured: bit-identical);
 * ``cdpr-fcn run ... --controller-fmu native`` and reproduce's comparison
-  (:func:`sims.experiments.report.compare_controller_fmus`).
+  (:func:`sims.experiments.report.compare_controller_fmus`);
+* the gain-normalized FCN (issue 24, ``Controller.gain_normalization``): the disturbance run at
+  r1 in the project's loop, and a loop with the plant driven directly to r1, where fcn_gain
+  (> 1 there) is compared every cycle.
 
 Every comparison is shown able to fail: a robot parameter of the native FMU moved by 0.1 %
 moves the forces far beyond the tolerance.
@@ -305,3 +308,52 @@ def test_cli_build_robot_sets_the_native_start_values(tmp_path: Path) -> None:
     sha256 = hashlib.sha256(seven.read_bytes()).hexdigest()
     assert sha256 in md.description
     assert sha256 in (out7 / "FcnControllerNative.md").read_text()
+
+
+def test_closed_loop_gain_normalization_equals_the_python_controllers(fmu_dir: Path) -> None:
+    """Issue 24, item 2: the disturbance run at r1 (the weight placed where Algorithm 2's gain is
+    largest) with gain_normalization true, both controller FMUs: the same forces (1e-9 N) and
+    controller outputs; and not the paper's method's forces (the parameter acts in both)."""
+    on = {"Controller.gain_normalization": True}
+    run = RUNS["disturbance r1 fcn"]
+    _, python = run(_settings(fmu_dir, parameters=on))
+    _, native = run(_settings(fmu_dir, parameters=on, controller_fmu="native"))
+    _, paper = run(_settings(fmu_dir, controller_fmu="native"))
+    assert native.names == python.names and native.data.shape == python.data.shape
+    f = python.vector("Plant", "f")
+    df = float(np.max(np.abs(native.vector("Plant", "f") - f)))
+    print(f"disturbance r1 fcn, gain_normalization: max |df| = {df:.3g} N over {len(f)} samples")
+    assert df <= TOL_N
+    for name in _controller_columns(python):
+        assert np.allclose(native[name], python[name], rtol=0.0, atol=1e-9), name
+    assert float(np.max(np.abs(paper.vector("Plant", "f") - f))) > 1e-3  # N
+
+
+def test_closed_loop_gain_at_r1_every_cycle(native_fmu: Path, tmp_path: Path) -> None:
+    """CdprPlant and the controller (FcnControllerNative.fmu in fmpy, or the Python algorithm)
+    in a 1 ms loop: from home to r1 (p about 6.6 at FCN's stationary state) and held there, with
+    gain_normalization true. The plant's forces within 1e-9 N and fcn_gain within 1e-9 every
+    cycle (> 2 at r1); the paper's method on the same loop differs."""
+    from fcn_native_harness import closed_loop_run
+
+    from cdpr import ipanema_mini
+    from fcn_fmu.native.interface import python_interface
+    from plant_fmu.model import CdprPlant
+
+    robot = ipanema_mini()
+    steps, t_ramp = 900, 0.4  # s
+    t = np.arange(steps) * robot.cycle_time
+    s = np.where(t < t_ramp, 0.5 - 0.5 * np.cos(np.pi * t / t_ramp), 1.0)
+    x = s[:, None] * robot.spatial_pose(robot.points["r1"])[None, :]
+    T_f = float(next(v.start for v in python_interface() if v.name == "T_f"))
+    on = {"gain_normalization": True}
+    python = closed_loop_run(robot, CdprPlant(robot), x, None, tmp_path, {}, T_f, **on)
+    native = closed_loop_run(robot, CdprPlant(robot), x, native_fmu, tmp_path / "c", on, T_f)
+    paper = closed_loop_run(robot, CdprPlant(robot), x, native_fmu, tmp_path / "p", {}, T_f)
+    df = float(np.max(np.abs(native["f"] - python["f"])))
+    dg = float(np.max(np.abs(native["fcn_gain"] - python["fcn_gain"])))
+    print(f"closed loop to r1, gain_normalization: max |df| = {df:.3g} N, |d gain| = {dg:.3g}")
+    assert df <= TOL_N and dg <= 1e-9
+    assert np.max(python["fcn_gain"][-200:]) > 2.0  # held at r1: Algorithm 2's gain above 1
+    assert np.abs(native["beta_norm"] - python["beta_norm"]).max() <= 1e-9
+    assert float(np.max(np.abs(paper["f"] - native["f"]))) > 1e-3  # N: normalization acts

@@ -5,11 +5,16 @@ the same input sequences: poses along a motion, forces that give p > 1 and p = 1
   derivative filter T_f and communication steps of several sample times;
 * the same run with FcnController.fmu and FcnControllerNative.fmu both in fmpy;
 * fcn_core.c alone (ctypes) for m = 7 and m = 9, where Algorithm 1's Procrustes step is the
-  1 x 1 closed form or the Jacobi SVD, and the Jacobi SVD against the 2 x 2 closed form.
+  1 x 1 closed form or the Jacobi SVD, and the Jacobi SVD against the 2 x 2 closed form;
+* the gain of Algorithm 2 (issue 24): ``fcn_gain`` every cycle of every run above (> 1 where
+  the forces leave the limits), the gain-normalized FCN (``gain_normalization`` true: the PID's
+  input alpha / fcn_gain) in the FMU, in both FMUs in fmpy and in the core for m = 7, 8, 9,
+  the Initialization Mode's fcn_gain, and fcn_algorithm_gain / fcn_sigma_max alone against
+  fcn_fmu.algorithm bit for bit.
 
 Tolerances: l_cmd within 1e-12 m, alpha and beta within 1e-9 N (the nullspace basis, including
 its orientation in the first cycle, is LAPACK's Householder one in both), p and f_mean within
-1e-12. The measured differences are printed (pytest -s).
+1e-12, fcn_gain within 1e-9. The measured differences are printed (pytest -s).
 """
 
 from __future__ import annotations
@@ -29,13 +34,16 @@ from fcn_native_harness import (
 )
 
 from cdpr import ipanema_mini
-from fcn_fmu.algorithm import FcnController
+from fcn_fmu.algorithm import FcnController, algorithm_gain, nullspace, sigma_max_kernel
 
 
 def _assert_covers_both_p_regimes(run: dict) -> None:
     assert np.any(run["p"] == 1.0) and np.any(run["p"] > 1.5), (
         "the inputs must give p = 1 and p > 1"
     )
+    # the gain of Algorithm 2: 1 within the limits, beyond them > 1 (up to about 6 here)
+    assert np.all(run["fcn_gain"][run["p"] == 1.0] == 1.0)
+    assert np.max(run["fcn_gain"]) > 2.0, "the inputs must give a gain of Algorithm 2 > 1"
 
 
 @pytest.mark.parametrize(
@@ -45,8 +53,10 @@ def _assert_covers_both_p_regimes(run: dict) -> None:
         {"kinematics": "point"},
         {"enable_fcn": False},
         {"T_f": 0.005, "K_d": 0.02},
+        {"gain_normalization": True},
+        {"gain_normalization": True, "kinematics": "point", "T_f": 0.005},
     ],
-    ids=["pulley", "point", "ik_mode", "derivative_filter"],
+    ids=["pulley", "point", "ik_mode", "derivative_filter", "gain_norm", "gain_norm_point"],
 )
 def test_fmu_matches_the_algorithm(native_fmu: Path, tmp_path: Path, settings: dict) -> None:
     inputs = motion_inputs(600, 1e-3)
@@ -61,6 +71,25 @@ def test_fmu_matches_the_algorithm(native_fmu: Path, tmp_path: Path, settings: d
     # first cycle: no N_old yet, the basis is the deterministic QR one in both
     assert native["alpha[1]"][0] == pytest.approx(python["alpha[1]"][0], abs=1e-12)
     assert native["alpha[2]"][0] == pytest.approx(python["alpha[2]"][0], abs=1e-12)
+
+
+def test_gain_normalization_acts(native_fmu: Path, tmp_path: Path) -> None:
+    """With gain_normalization the PID's input is alpha / fcn_gain where the gain exceeds 1:
+    the same alpha and fcn_gain as the paper's method up to the first cycle with a gain > 1
+    (bit for bit), a smaller correction after it. Reproduced from the paper's run's own alpha
+    and fcn_gain (the same inputs give the same alpha while the PID has not acted differently)."""
+    inputs = motion_inputs(300, 1e-3)
+    paper = run_controller_fmu(native_fmu, inputs, tmp_path / "paper")
+    normalized = run_controller_fmu(
+        native_fmu, inputs, tmp_path / "norm", parameters={"gain_normalization": True}
+    )
+    first = int(np.flatnonzero(paper["fcn_gain"] > 1.0)[0])
+    for name in ("alpha[1]", "beta[1]", "beta[2]", "fcn_gain", "l_cmd[1]"):
+        np.testing.assert_array_equal(normalized[name][:first], paper[name][:first])
+    assert np.abs(normalized["beta[1]"] - paper["beta[1]"]).max() > 1e-3  # N
+    # the first cycle with a gain > 1: the same alpha in, beta = K_p alpha / gain + K_i I + ...
+    assert normalized["alpha[1]"][first] == paper["alpha[1]"][first]
+    assert normalized["beta[1]"][first] != paper["beta[1]"][first]
 
 
 def test_initialization_outputs_the_ik_lengths(native_fmu: Path, tmp_path: Path) -> None:
@@ -79,6 +108,42 @@ def test_initialization_outputs_the_ik_lengths(native_fmu: Path, tmp_path: Path)
     assert init["p"] == first["p"][0] > 1.0  # Eq. 12 of the same f: the same operations
     rest = ("alpha[1]", "alpha[2]", "beta[1]", "beta[2]", "alpha_norm", "beta_norm")
     assert all(init[name] == 0.0 for name in rest)
+    # the gain of Algorithm 2 at f with the first cycle's basis (FcnController.fmu's start), the
+    # same number as the first cycle's (N = N~ there)
+    robot = ipanema_mini()
+    N0 = nullspace(kin.AT[list(robot.dof_index)])
+    gain = algorithm_gain(inputs.f[0], N0, 17.5, robot.f_min, robot.f_max)
+    # (one cable 6 N beyond f_max, the others near f_ref: p = 4 flattens Delta f onto that
+    # cable, so alpha hardly moves with the others: a gain below 1)
+    assert init["fcn_gain"] == gain == first["fcn_gain"][0] != 1.0
+
+
+def test_initialization_mode_gain_of_both_fmus(
+    native_fmu: Path, python_fmu: Path, tmp_path: Path
+) -> None:
+    """fcn_gain read in Initialization Mode (before fmi2ExitInitializationMode, after an input
+    moved it) and after it: FcnControllerNative.fmu gives FcnController.fmu's numbers."""
+    from fcn_native_harness import input_names, open_slave
+
+    inputs = motion_inputs(200, 1e-3)
+    f = 17.5 + 1.5 * (inputs.f[150] - 17.5)  # N: 6 .. 28, beyond both limits (a gain of 1.5)
+    row = [*inputs.x_des[37], *f, 17.5]
+    got = {}
+    for key, fmu in (("c", native_fmu), ("py", python_fmu)):
+        with open_slave(fmu, tmp_path / key) as inst:
+            inst.slave.setupExperiment(startTime=0.0)
+            inst.set({"p_scale": 0.3, "gain_normalization": True})
+            inst.slave.enterInitializationMode()
+            start = inst.real(["fcn_gain"])[0]
+            inst.slave.setReal([inst.vr[n] for n in input_names(8)], row)
+            moved = inst.real(["fcn_gain"])[0]
+            inst.slave.exitInitializationMode()
+            got[key] = (start, moved, inst.real(["fcn_gain"])[0])
+            assert inst.errors() == []
+    print(f"Initialization Mode fcn_gain: native {got['c']}, python {got['py']}")
+    assert got["c"][0] == 1.0  # the start inputs: home, forces within the limits
+    assert got["c"][1] > 1.0 and got["c"][2] == got["c"][1]
+    assert np.abs(np.array(got["c"]) - got["py"]).max() <= 1e-12
 
 
 def test_steps_of_several_sample_times(native_fmu: Path, tmp_path: Path) -> None:
@@ -90,7 +155,9 @@ def test_steps_of_several_sample_times(native_fmu: Path, tmp_path: Path) -> None
 
 
 @pytest.mark.parametrize(
-    "settings", [{}, {"kinematics": "point", "enable_fcn": False}], ids=["fcn", "ik_point"]
+    "settings",
+    [{}, {"kinematics": "point", "enable_fcn": False}, {"gain_normalization": True}],
+    ids=["fcn", "ik_point", "gain_norm"],
 )
 def test_both_fmus_in_fmpy(
     native_fmu: Path, python_fmu: Path, tmp_path: Path, settings: dict
@@ -128,8 +195,8 @@ def _core_run(lib, robot, steps: int, **settings) -> dict[str, float]:
     python = FcnController(robot, **settings)
     core = CoreController(lib, robot, **settings)
     inputs = motion_inputs(steps, 1e-3, robot.m)
-    worst = dict.fromkeys(("l_cmd", "alpha", "beta", "p", "f_mean"), 0.0)
-    saw_p = set()
+    worst = dict.fromkeys(("l_cmd", "alpha", "beta", "p", "f_mean", "fcn_gain"), 0.0)
+    saw_p, gains = set(), []
     for k in range(steps):
         x, f, f_ref = inputs.x_des[k], inputs.f[k], float(inputs.f_ref[k])
         o = python.step(x, f, f_ref)
@@ -140,10 +207,13 @@ def _core_run(lib, robot, steps: int, **settings) -> dict[str, float]:
             ("beta", beta, o.beta),
             ("p", p, o.p),
             ("f_mean", f_mean, o.f_mean),
+            ("fcn_gain", core.fcn_gain, o.fcn_gain),
         ):
             worst[key] = max(worst[key], float(np.max(np.abs(np.asarray(a) - b))))
         saw_p.add(o.p == 1.0)
+        gains.append(o.fcn_gain)
     assert saw_p == {True, False}, "the inputs must give p = 1 and p > 1"
+    assert max(gains) > 2.0, "the inputs must give a gain of Algorithm 2 > 1"
     return worst
 
 
@@ -167,3 +237,57 @@ def test_jacobi_procrustes_equals_the_closed_form(tmp_path: Path) -> None:
     print(f"core m = 8 with the Jacobi SVD: {worst}")
     for key, value in worst.items():
         assert value <= TOLERANCES[key], f"{key} differs by {value:.3g}"
+
+
+@pytest.mark.parametrize(
+    ("m", "jacobi"), [(7, False), (8, True), (9, False)], ids=["m7", "m8_jacobi", "m9"]
+)
+def test_core_gain_normalization(tmp_path: Path, m: int, jacobi: bool) -> None:
+    """The gain-normalized FCN in fcn_cycle for m - n = 1, 2 (the Jacobi Procrustes path) and
+    3 against fcn_fmu.algorithm.FcnController(gain_normalization=True)."""
+    robot = _robot_with_m(m) if m != 8 else ipanema_mini()
+    lib = compile_core(m, tmp_path, jacobi=jacobi)
+    worst = _core_run(lib, robot, 600, gain_normalization=True, T_f=5e-4)
+    print(f"core m = {m} with gain_normalization: {worst}")
+    for key, value in worst.items():
+        assert value <= TOLERANCES[key], f"{key} differs by {value:.3g}"
+
+
+def _gain_cases(m: int, n: int, count: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(f, N) pairs: orthonormal nullspace bases of random n x m structure matrices, forces
+    about f_ref = 17.5 N within and beyond [10, 25] N, some exactly at f_ref, on a limit, or
+    with two cables tied at the largest violation (Eq. 12's kinks)."""
+    rng = np.random.default_rng(m * 10 + n)
+    out = []
+    for j in range(count):
+        N = nullspace(rng.standard_normal((n, m)))
+        f = 17.5 + rng.standard_normal(m) * (1.0, 5.0, 12.0)[j % 3]
+        if j % 7 == 0:
+            f[rng.integers(m)] = 17.5  # u_i = 0
+        if j % 11 == 0:
+            f[:2] = 31.0  # two cables tied beyond f_max
+        if j % 13 == 0:
+            f = np.clip(f, 10.0, 25.0)  # on the limits: p = 1
+        out.append((f, N))
+    out.append((np.full(m, 17.5), out[0][1]))  # f = f_ref
+    return out
+
+
+@pytest.mark.parametrize(("m", "n"), [(7, 6), (8, 6), (9, 6), (12, 6), (5, 3)])
+def test_core_gain_kernels_are_pythons(tmp_path: Path, m: int, n: int) -> None:
+    """fcn_algorithm_gain and fcn_sigma_max give algorithm_gain_kernel's and sigma_max_kernel's
+    numbers bit for bit (the same operations in the same order)."""
+    from fcn_core_binding import core_function
+
+    lib = compile_core(m, tmp_path, n=n)
+    gain, sigma_max = core_function(lib, "fcn_algorithm_gain"), core_function(lib, "fcn_sigma_max")
+    rng = np.random.default_rng(m)
+    gains = []
+    for f, N in _gain_cases(m, n, 400):
+        for p_scale in (0.5, 0.05, 0.0):
+            expected = algorithm_gain(f, N, 17.5, 10.0, 25.0, p_scale)
+            assert gain(f, N, 17.5, 10.0, 25.0, p_scale) == expected, (f, p_scale)
+            gains.append(expected)
+        M = rng.standard_normal((m - n, m - n))
+        assert sigma_max(M) == float(sigma_max_kernel(M))
+    assert 1.0 in gains and max(gains) > 5.0 and min(gains) < 1.0  # kappa >= 0, not >= 1

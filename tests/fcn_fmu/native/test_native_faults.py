@@ -223,6 +223,35 @@ def test_fault_free_run_is_quiet(native_fmu: Path, python_fmu: Path, tmp_path: P
     assert np.max(np.abs(native["beta[1]"])) > 0.01  # the PID acts
 
 
+def test_gain_normalization_through_a_recovery(
+    native_fmu: Path, python_fmu: Path, tmp_path: Path
+) -> None:
+    """The gain-normalized FCN (issue 24) in the NORMAL and the RECOVER branch: forces that
+    leave the limits (fcn_gain > 1) while lost frames make the supervisor fall back and the
+    PID is blended in again. Both FMUs, every output of every cycle, the log lines too."""
+    from fcn_native_harness import motion_inputs
+
+    steps = 400
+    inputs = motion_inputs(steps, DT)
+    valid = np.ones(steps, bool)
+    for k in range(100, 106):  # 6 lost frames: the last good sample repeated
+        inputs.f[k] = inputs.f[99]
+        valid[k] = False
+    data = FaultInputs(inputs, valid)
+    parameters = {**FAST, "gain_normalization": True}
+    native = _run(native_fmu, data, tmp_path / "c", parameters)
+    python = _run(python_fmu, data, tmp_path / "py", parameters)
+    _assert_same(native, python, "gain_normalization, lost frames")
+    assert not native["errors"] and not python["errors"]
+    times = [float(t.split()[2]) for _, t in python["messages"]]
+    assert len(times) == 3, python["messages"]  # fallback, recover, fully active again
+    recover = slice(round(times[1] / DT), round(times[2] / DT))
+    assert np.max(python["fcn_gain"][recover]) > 1.5, "a gain > 1 while the PID blends in"
+    assert np.max(python["fcn_gain"][: round(times[0] / DT)]) > 1.5  # and in NORMAL
+    paper = _run(native_fmu, data, tmp_path / "paper", FAST)
+    assert np.abs(paper["beta[1]"][recover] - native["beta[1]"][recover]).max() > 1e-3
+
+
 def test_fmu_state_holds_the_supervisor_state(runs) -> None:
     """A state saved in the middle of a fault (cable 3 dead, fallback ramping) repeats the rest
     of the run bit for bit, with its log lines."""
@@ -417,7 +446,7 @@ def _loop(fmu: Path | None, unzip: Path, parameters: dict[str, Any]) -> dict[str
             o = controller.step(x[n], f, robot.f_ref, valid)
             rows[n] = [
                 *o.l_cmd, *o.alpha, *o.beta, o.p, o.f_mean, o.alpha_norm, o.beta_norm,
-                o.fault, o.fault_cable, o.fcn_active, o.limited,
+                o.fcn_gain, o.fault, o.fault_cable, o.fcn_active, o.limited,
             ]  # fmt: skip
             plant.l_cmd = o.l_cmd
             plant.step(dt)

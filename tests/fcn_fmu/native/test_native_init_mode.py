@@ -2,10 +2,10 @@
 
 * After fmi2EnterInitializationMode, fmi2GetReal of an output gives the value of the
   parameters and inputs set so far (l_cmd = the IK lengths of x_des, p of Eq. 12, f_mean of
-  Eq. 20; alpha, beta and their norms 0: no cycle has run, as in FcnController.fmu), and an
-  input set in
-  Initialization Mode moves the outputs that depend on it. fmi2ExitInitializationMode keeps
-  them; in step mode only fmi2DoStep moves an output (Outputs: no direct feedthrough).
+  Eq. 20, fcn_gain of Algorithm 2; alpha, beta and their norms 0: no cycle has run, as in
+  FcnController.fmu), and an input set in Initialization Mode moves the outputs that depend
+  on it. fmi2ExitInitializationMode keeps them; in step mode only fmi2DoStep moves an output
+  (Outputs: no direct feedthrough).
 * ``ModelStructure/InitialUnknowns`` lists the true dependencies, checked against the
   behaviour: every input and parameter is moved in Initialization Mode, one at a time; an
   output that changes when a variable it does not list moves fails the test. Equality is
@@ -181,6 +181,10 @@ def _check_dependencies(fmu: Path, unzip: Path, robot_file: Path | None) -> None
     assert {"f_max", "p_scale", "f[1]"} <= moved_by["p"]
     assert moved_by["f_mean"] == {f"f[{i}]" for i in range(1, m + 1)}
     assert moved_by["fcn_active"] == listed["fcn_active"] == {"enable_fcn"}
+    # the gain of Algorithm 2 (issue 24): of f, f_ref, p_scale and the nullspace of the pose,
+    # which every cable's geometry and the kinematic model move
+    gain_moves = {"f[1]", "f[2]", "f_ref", "f_max", "p_scale", "x_des[1]", "kinematics"}
+    assert gain_moves | {"a[2,1]", "b[3,2]", f"pulley_radius[{m}]"} <= moved_by["fcn_gain"]
 
 
 def test_initial_unknowns_are_the_true_dependencies(native_fmu: Path, tmp_path: Path) -> None:
