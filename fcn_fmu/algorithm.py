@@ -644,35 +644,42 @@ def algorithm_gain_kernel(
         g[i] = math.copysign(abs(u[i]) ** p, u[i]) if u[i] != 0.0 else 0.0
         g2 += g[i] * g[i]
     ng = math.sqrt(g2)
-    # D = d s(f^, p) / d f^ up to a factor along s (killed by the projection below):
-    # diag(p |u|^(p-1)) / sigma + (g ln|u|) dp^T
-    J = np.empty((m, m))
+    # J = -(g^ f^T / |f^| + |f^| P D / |g|), P = I - g^ g^T, D = diag(d) + c dp^T: the derivative
+    # of s(f^, p) up to a factor along s (killed by P), d_i = p |u_i|^(p-1) / sigma (= p |g_i| /
+    # |u_i| / sigma), c_i = g_i ln|u_i|. Then N^T J N = -(a b^T / |f^| + |f^| / |g| (W + e h^T -
+    # a (r + s h)^T)) with a = N^T g^, b = N^T f^, e = N^T c, h = N^T dp, r = N^T diag(d) g^,
+    # s = g^ . c, W = N^T diag(d) N: O(m k^2), no m x m matrix
+    a = np.zeros(k)
+    b = np.zeros(k)
+    e = np.zeros(k)
+    h = np.zeros(k)
+    r = np.zeros(k)
+    W = np.zeros((k, k))
+    s = 0.0
     for i in range(m):
-        gl = g[i] * math.log(abs(u[i])) if u[i] != 0.0 else 0.0
-        for j in range(m):
-            J[i, j] = gl * dp[j]
-        J[i, i] += p * abs(u[i]) ** (p - 1.0) / sigma if u[i] != 0.0 else 0.0
-    # P = I - g^ g^T applied to D, then J = -(g^ f^T / |f^| + |f^| P D / |g|)
-    PD = np.empty((m, m))
-    for j in range(m):
-        proj = 0.0
-        for i in range(m):
-            proj += g[i] * J[i, j]
-        proj /= g2
-        for i in range(m):
-            PD[i, j] = J[i, j] - g[i] * proj
-    for i in range(m):
-        for j in range(m):
-            J[i, j] = -((g[i] / ng) * (f[j] - f_ref) / nf + nf * PD[i, j] / ng)
-    # N^T J N (k x k)
-    JN = np.zeros((m, k))
-    for i in range(m):
+        di, ci = 0.0, 0.0
+        if u[i] != 0.0:
+            di = p * (abs(g[i]) / abs(u[i])) / sigma
+            ci = g[i] * math.log(abs(u[i]))
+        gi = g[i] / ng
+        fi = f[i] - f_ref
+        s += gi * ci
         for q in range(k):
-            acc = 0.0
-            for j in range(m):
-                acc += J[i, j] * N[j, q]
-            JN[i, q] = acc
-    return sigma_max_kernel(_transpose_product(N, JN))
+            nq = N[i, q]
+            a[q] += nq * gi
+            b[q] += nq * fi
+            e[q] += nq * ci
+            h[q] += nq * dp[i]
+            r[q] += nq * di * gi
+            for q2 in range(k):
+                W[q, q2] += nq * di * N[i, q2]
+    M = np.empty((k, k))
+    scale = nf / ng
+    for q in range(k):
+        for q2 in range(k):
+            inner = W[q, q2] + e[q] * h[q2] - a[q] * (r[q2] + s * h[q2])
+            M[q, q2] = -(a[q] * b[q2] / nf + scale * inner)
+    return sigma_max_kernel(M)
 
 
 def algorithm_gain(

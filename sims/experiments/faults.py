@@ -28,7 +28,7 @@ Nothing here is fitted: every figure is read off the runs.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -126,7 +126,7 @@ def _supervisor(settings: Settings) -> SupervisorParams:
         for k, v in settings.parameters.items()
         if k.startswith("Controller.") and k.partition(".")[2] in sup.__dataclass_fields__
     }
-    return sup.__class__(**{**sup.__dict__, **changes})
+    return replace(sup, **changes)
 
 
 def _hold(settings: Settings, controller: str, x: np.ndarray, extra: dict[str, Any]) -> Result:

@@ -656,10 +656,10 @@ FCN_API double fcn_algorithm_gain(const double f[FCN_M], double N[FCN_M][FCN_K],
                                   double f_min, double f_max, double p_scale)
 {
     double dp[FCN_M], u[FCN_M], g[FCN_M];
-    double J[FCN_M][FCN_M], PD[FCN_M][FCN_M], JN[FCN_M][FCN_K], M[FCN_K][FCN_K];
+    double a[FCN_K], b[FCN_K], e[FCN_K], h[FCN_K], r[FCN_K], W[FCN_K][FCN_K], M[FCN_K][FCN_K];
     double hi = f[0], lo = f[0], violation = 0.0, p, sigma = 0.0, norm2 = 0.0, nf, g2 = 0.0, ng;
-    double tied = 0.0;
-    int i, j, q, a;
+    double tied = 0.0, s = 0.0, scale;
+    int i, q, q2;
 
     /* cdpr.forces.limit_violation_kernel: max(0.0, hi - f_max, f_min - lo) */
     for (i = 1; i < FCN_M; i++) {
@@ -707,47 +707,40 @@ FCN_API double fcn_algorithm_gain(const double f[FCN_M], double N[FCN_M][FCN_K],
         g2 += g[i] * g[i];
     }
     ng = sqrt(g2);
-    /* D = d s(f^, p) / d f^ up to a factor along s (killed by the projection below) */
-    for (i = 0; i < FCN_M; i++) {
-        const double gl = u[i] != 0.0 ? g[i] * log(fabs(u[i])) : 0.0;
-        for (j = 0; j < FCN_M; j++) {
-            J[i][j] = gl * dp[j];
-        }
-        J[i][i] += u[i] != 0.0 ? p * pow(fabs(u[i]), p - 1.0) / sigma : 0.0;
-    }
-    /* P = I - g^ g^T applied to D, then J = -(g^ f^T / |f^| + |f^| P D / |g|) */
-    for (j = 0; j < FCN_M; j++) {
-        double proj = 0.0;
-        for (i = 0; i < FCN_M; i++) {
-            proj += g[i] * J[i][j];
-        }
-        proj /= g2;
-        for (i = 0; i < FCN_M; i++) {
-            PD[i][j] = J[i][j] - g[i] * proj;
+    /* N^T J N = -(a b^T / |f^| + |f^| / |g| (W + e h^T - a (r + s h)^T)): algorithm.py's
+       algorithm_gain_kernel, operation for operation (O(m k^2), no m x m matrix) */
+    for (q = 0; q < FCN_K; q++) {
+        a[q] = b[q] = e[q] = h[q] = r[q] = 0.0;
+        for (q2 = 0; q2 < FCN_K; q2++) {
+            W[q][q2] = 0.0;
         }
     }
     for (i = 0; i < FCN_M; i++) {
-        for (j = 0; j < FCN_M; j++) {
-            J[i][j] = -((g[i] / ng) * (f[j] - f_ref) / nf + nf * PD[i][j] / ng);
+        double di = 0.0, ci = 0.0;
+        if (u[i] != 0.0) {
+            di = p * (fabs(g[i]) / fabs(u[i])) / sigma;
+            ci = g[i] * log(fabs(u[i]));
         }
-    }
-    /* N^T J N (k x k) */
-    for (i = 0; i < FCN_M; i++) {
+        const double gi = g[i] / ng;
+        const double fi = f[i] - f_ref;
+        s += gi * ci;
         for (q = 0; q < FCN_K; q++) {
-            double acc = 0.0;
-            for (j = 0; j < FCN_M; j++) {
-                acc += J[i][j] * N[j][q];
+            const double nq = N[i][q];
+            a[q] += nq * gi;
+            b[q] += nq * fi;
+            e[q] += nq * ci;
+            h[q] += nq * dp[i];
+            r[q] += nq * di * gi;
+            for (q2 = 0; q2 < FCN_K; q2++) {
+                W[q][q2] += nq * di * N[i][q2];
             }
-            JN[i][q] = acc;
         }
     }
-    for (a = 0; a < FCN_K; a++) {
-        for (q = 0; q < FCN_K; q++) {
-            double acc = 0.0;
-            for (i = 0; i < FCN_M; i++) {
-                acc += N[i][a] * JN[i][q];
-            }
-            M[a][q] = acc;
+    scale = nf / ng;
+    for (q = 0; q < FCN_K; q++) {
+        for (q2 = 0; q2 < FCN_K; q2++) {
+            const double inner = W[q][q2] + e[q] * h[q2] - a[q] * (r[q2] + s * h[q2]);
+            M[q][q2] = -(a[q] * b[q2] / nf + scale * inner);
         }
     }
     return fcn_sigma_max(M);
