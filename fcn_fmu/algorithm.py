@@ -1295,7 +1295,7 @@ class FcnController:
             self._sup_state,
             self._sup_out,
         )
-        so = self._sup_out
+        so = self._sup_out.tolist()  # one conversion, not one per field
         if status == FAULT_STATUS:
             raise FaultError(
                 f"fault {cause_names(int(so[6]))} on cable {int(so[5])} with on_fault = "
@@ -1303,20 +1303,21 @@ class FcnController:
             )
         if status != IK_OK:
             raise ik_error(status)
+        p, f_mean, alpha_norm, beta_norm, gain = out[-5:].tolist()
         return ControllerOutput(
             out[self._l],
             out[self._alpha],
             out[self._beta],
-            float(out[-5]),
-            float(out[-4]),
-            float(out[-3]),
-            float(out[-2]),
+            p,
+            f_mean,
+            alpha_norm,
+            beta_norm,
             int(so[0]),
             int(so[1]),
-            bool(so[2]),
-            bool(so[3]),
+            so[2] != 0.0,
+            so[3] != 0.0,
             int(so[4]),
             int(so[5]),
             int(so[6]),
-            float(out[-1]),
+            gain,
         )
