@@ -953,8 +953,9 @@ def fcn_cycle_kernel(
 
     Returns
     -------
-    The status of :func:`cdpr.kinematics.ik_kernel`, or :data:`FAULT_STATUS` for a fault with
-    ``on_fault = "error"``; nothing is updated unless it is IK_OK.
+    The status of :func:`cdpr.kinematics.ik_kernel` (nothing is updated unless it is IK_OK), or
+    :data:`FAULT_STATUS` for a fault with ``on_fault = "error"`` (then N and the supervisor's
+    causes are those of this cycle, and no output is written: the FMU stops with an error).
     """
     n, m = dof.shape[0], geo.shape[1]
     k = m - n
