@@ -115,6 +115,8 @@ def gain_section(
             f"| {label} | {m['gain_max']:.2f} | {100 * m['unstable_fraction']:.0f} % of "
             f"{m['points']} poses | {firsts} |"
         )
+    lines += ["", "![gain map](gain_map.png)", ""]
+    lines += ["![gain map with the weight](gain_map_weight.png)"]
     dist = [r for r in rows if r["experiment"] == "disturbance"]
     lines += [
         "",

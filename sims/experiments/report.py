@@ -20,7 +20,7 @@ import numpy as np
 
 from sims.cosim.master import Result
 from sims.experiments.comparison import comparison_section, measure_cost, run_comparison
-from sims.experiments.figures import plot_figure6, plot_figure7, plot_figure8
+from sims.experiments.figures import plot_figure6, plot_figure7, plot_figure8, plot_gain_map
 from sims.experiments.gain_study import alpha_max_hold
 from sims.experiments.scenarios import (
     CONTROLLER_FMUS,
@@ -199,6 +199,8 @@ def reproduce(
         "platform only": gain_map(NOMINAL, margin_db, 0.0),
         f"{PAYLOAD_MASS} kg": gain_map(NOMINAL, margin_db, PAYLOAD_MASS),
     }
+    for name, m in zip(("gain_map.png", "gain_map_weight.png"), maps.values(), strict=True):
+        plot_gain_map(NOMINAL, m, out_dir / name)
     wall = time.perf_counter() - t0
     summary = {
         "table2": [dict(v, paper=PAPER_TABLE2[k]) for k, v in table2.items()],
