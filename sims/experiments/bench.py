@@ -99,14 +99,21 @@ def bench_fcn_step(cycles: int) -> dict[str, float]:
     (:func:`bench_forces`), so that no cycle repeats the previous one's numbers.
     """
     from cdpr import ipanema_mini
-    from fcn_fmu.algorithm import FcnController
 
     robot = ipanema_mini()
-    ctrl = FcnController(robot, kinematics="pulley")
     period = 2000
-    s = 0.18 * np.abs(np.sin(np.pi * np.arange(period) / period))
     poses = np.zeros((period, 6))
-    poses[:, 0] = s
+    poses[:, 0] = 0.18 * np.abs(np.sin(np.pi * np.arange(period) / period))
+    return _fcn_step_timing(robot, poses, cycles)
+
+
+def _fcn_step_timing(robot: Any, poses: np.ndarray, cycles: int) -> dict[str, float]:
+    """``fcn_step_us`` (median) and ``fcn_step_p99_us`` of FcnController.step on ``robot``
+    (pulley model) along ``poses`` (period, 6), repeated, with :func:`bench_forces`."""
+    from fcn_fmu.algorithm import FcnController
+
+    ctrl = FcnController(robot, kinematics="pulley")
+    period = poses.shape[0]
     forces = bench_forces(robot, period)
 
     def cycle(k: int) -> None:
@@ -925,24 +932,9 @@ def _robot_line(robot: Any) -> tuple[np.ndarray, np.ndarray]:
 def robot_fcn_step(robot: Any, cycles: int) -> dict[str, float]:
     """:func:`bench_fcn_step` on ``robot``: the pose moves on the line from home to its nearest
     named point and back, the forces of :func:`bench_forces`."""
-    from fcn_fmu.algorithm import FcnController
-
-    ctrl = FcnController(robot, kinematics="pulley")
     home, goal = _robot_line(robot)
-    period = 2000
-    s = np.abs(np.sin(np.pi * np.arange(period) / period))
-    poses = home + s[:, None] * (goal - home)
-    forces = bench_forces(robot, period)
-
-    def cycle(k: int) -> None:
-        j = k % period
-        ctrl.step(poses[j], forces[j])
-
-    t = timed(cycle, cycles)
-    return {
-        "fcn_step_us": round(float(np.median(t)), 2),
-        "fcn_step_p99_us": round(float(np.percentile(t, 99)), 2),
-    }
+    s = np.abs(np.sin(np.pi * np.arange(2000) / 2000))
+    return _fcn_step_timing(robot, home + s[:, None] * (goal - home), cycles)
 
 
 def robot_plant_step(robot: Any, fmu_dir: Path, cycles: int) -> dict[str, float]:
